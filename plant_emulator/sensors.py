@@ -1,0 +1,92 @@
+"""Sensor and drive-command resolution: the one place that fixes what the bus carries.
+
+Every measured or commanded quantity crosses the bus as a signed integer times a
+power-of-two scale, so ``raw * scale`` is exact in float64 and the offline
+simulation (which calls :func:`quantize`) and a lock-step HIL run (which decodes
+CAN frames) see bit-identical numbers. The CAN database (``fjr_rt/data/fjr.dbc``)
+is generated from :data:`SIGNALS`; a test checks that the shipped file agrees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+
+@dataclass(frozen=True)
+class SignalResolution:
+    """A quantized physical signal.
+
+    name: signal name stem (joint/motor index is appended on the bus).
+    unit: SI unit.
+    scale: value of one raw count (a power of two), in ``unit``.
+    bits: width of the signed raw integer on the bus.
+    minimum, maximum: physical range the signal is clamped to, in ``unit``.
+    """
+
+    name: str
+    unit: str
+    scale: float
+    bits: int
+    minimum: float
+    maximum: float
+
+    @property
+    def raw_min(self) -> int:
+        return int(math.ceil(self.minimum / self.scale))
+
+    @property
+    def raw_max(self) -> int:
+        return int(math.floor(self.maximum / self.scale))
+
+    def __post_init__(self) -> None:
+        exponent = math.log2(self.scale)
+        if exponent != round(exponent):
+            raise ValueError(f"{self.name}: scale {self.scale} is not a power of two")
+        limit = 2 ** (self.bits - 1)
+        if not (-limit <= self.raw_min and self.raw_max <= limit - 1):
+            raise ValueError(f"{self.name}: range does not fit in {self.bits} signed bits")
+
+
+#: Joint (link-side) encoder: 2^-20 rad per count (~22.6 bit per turn), +-8 rad.
+THETA = SignalResolution("theta", "rad", 2.0**-20, 24, -8.0, 8.0 - 2.0**-20)
+#: Rotor (motor-side) encoder: 2^-16 rad per count (~18.6 bit per turn), +-2048 rad.
+THETA_M = SignalResolution("theta_m", "rad", 2.0**-16, 28, -2048.0, 2048.0 - 2.0**-16)
+#: Armature current sensor: 2^-9 A per count, +-64 A.
+CURRENT = SignalResolution("current", "A", 2.0**-9, 16, -64.0, 64.0 - 2.0**-9)
+#: Motor voltage command: 2^-9 V per count, clamped to the drive's +-40 V.
+VOLTAGE = SignalResolution("voltage", "V", 2.0**-9, 16, -40.0, 40.0)
+
+SIGNALS: dict[str, SignalResolution] = {s.name: s for s in (THETA, THETA_M, CURRENT, VOLTAGE)}
+
+
+@njit(cache=True, inline="always")
+def quantize(value: float, scale: float, minimum: float, maximum: float) -> float:
+    """Round ``value`` to the nearest count (half away from zero) and clamp.
+
+    NaN maps to 0 (a sensor that reads garbage reads zero, never NaN).
+    """
+    if value != value:
+        return 0.0
+    if value > maximum:
+        value = maximum
+    elif value < minimum:
+        value = minimum
+    raw = value / scale
+    raw = math.floor(raw + 0.5) if raw >= 0.0 else -math.floor(-raw + 0.5)
+    return raw * scale
+
+
+def quantization_table() -> np.ndarray:
+    """(4, 3) array of (scale, minimum, maximum) for theta, theta_m, current, voltage."""
+    return np.array(
+        [[s.scale, s.minimum, s.maximum] for s in (THETA, THETA_M, CURRENT, VOLTAGE)],
+        dtype=np.float64,
+    )
+
+
+#: Row indices into :func:`quantization_table`.
+Q_THETA, Q_THETA_M, Q_CURRENT, Q_VOLTAGE = 0, 1, 2, 3
