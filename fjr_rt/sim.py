@@ -1,0 +1,213 @@
+"""Offline closed loop: the plant kernel and the controller step, sampled at the control period.
+
+Per control period k (t_k = k Ts):
+    measure (quantized theta, theta_m, Ia of the plant state at t_k)
+    u_k = controller_step(...)               (then quantized as the bus would carry it)
+    plant advances over [t_k, t_k + Ts] with u_k held (zero-order hold)
+
+The same sequence runs in a lock-step HIL run, which is why both give identical numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from plant_emulator.dynamics import inside_envelope, rk4_period
+from plant_emulator.params import N_STATES, pack_plant
+from plant_emulator.sensors import (
+    Q_CURRENT, Q_THETA, Q_THETA_M, Q_VOLTAGE, quantization_table, quantize,
+)
+
+from .config import Config
+from .controller import (
+    C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
+    C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
+    controller_step_inplace, initial_state, lowpass_coefficient, reference, S_THETA,
+)
+
+#: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
+DIVERGED_COST = 1.0e6
+
+# recorded columns per control step
+TRACE_COLUMNS = (
+    "t", "theta_d1", "theta_d2", "theta1", "theta2", "dtheta1", "dtheta2", "theta_m1", "theta_m2",
+    "dtheta_m1", "dtheta_m2", "ia1", "ia2", "u1", "u2", "E1", "E2", "e1", "e2", "de1", "de2",
+    "theta_md1", "theta_md2", "Theta_norm1", "Theta_norm2",
+)
+N_TRACE = len(TRACE_COLUMNS)
+
+
+def pack_controller(cfg: Config) -> np.ndarray:
+    """Flatten the controller config into the kernel's float64 vector."""
+    c = cfg.controller
+    cp = np.zeros(N_CONTROLLER_PARAMS)
+    cp[C_TS] = c.ts
+    cp[C_KP], cp[C_KD], cp[C_KI] = c.gains.kp, c.gains.kd, c.gains.ki
+    cp[C_GAMMA1] = c.gamma1
+    cp[C_KB] = c.kb_nominal
+    cp[C_SIGMA] = c.sigma
+    cp[C_UMAX] = c.u_max
+    cp[C_ALPHA_OUTER] = lowpass_coefficient(c.derivative_cutoff_hz, c.ts)
+    cp[C_ALPHA_INNER] = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
+    cp[C_INNER_KP], cp[C_INNER_KD] = c.inner_kp, c.inner_kd
+    cp[C_R_NOM], cp[C_L_NOM], cp[C_FBL_ALPHA] = c.r_nominal, c.l_nominal, c.fbl_alpha
+    return cp
+
+
+def n_steps(cfg: Config) -> int:
+    return int(round(cfg.simulation.duration / cfg.controller.ts))
+
+
+@njit(cache=True)
+def measure(x: np.ndarray, q: np.ndarray, quant: bool, theta: np.ndarray, theta_m: np.ndarray,
+            ia: np.ndarray) -> None:
+    """Sensor model: the quantized joint encoder, rotor encoder and current of state x."""
+    for j in range(2):
+        if quant:
+            theta[j] = quantize(x[j], q[Q_THETA, 0], q[Q_THETA, 1], q[Q_THETA, 2])
+            theta_m[j] = quantize(x[4 + j], q[Q_THETA_M, 0], q[Q_THETA_M, 1], q[Q_THETA_M, 2])
+            ia[j] = quantize(x[8 + j], q[Q_CURRENT, 0], q[Q_CURRENT, 1], q[Q_CURRENT, 2])
+        else:
+            theta[j] = x[j]
+            theta_m[j] = x[4 + j]
+            ia[j] = x[8 + j]
+
+
+@njit(cache=True)
+def command_on_bus(u: np.ndarray, q: np.ndarray, quant: bool, out: np.ndarray) -> None:
+    """The voltage command as the drive receives it (quantized and clamped like the CAN signal)."""
+    for j in range(2):
+        out[j] = quantize(u[j], q[Q_VOLTAGE, 0], q[Q_VOLTAGE, 1], q[Q_VOLTAGE, 2]) if quant else u[j]
+
+
+@njit(cache=True)
+def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace):
+    """Run ``steps`` control periods; fill ``trace`` (steps + 1, N_TRACE) if it has rows.
+
+    Returns (cost CF, steps completed, diverged flag). CF = (1/T) sum Ts (E1^2 + E2^2)
+    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts.
+    """
+    x = x0.copy()
+    st = np.zeros((2, S_THETA + 9))
+    theta = np.empty(2)
+    theta_m = np.empty(2)
+    ia = np.empty(2)
+    theta_d = np.empty(2)
+    u = np.zeros(2)
+    u_bus = np.zeros(2)
+    diag = np.zeros((2, 4))
+    ts = cp[C_TS]
+    record = trace.shape[0] > 0
+    acc = 0.0
+    diverged = False
+    k = 0
+    for k in range(steps + 1):
+        t = k * ts
+        theta_d[0] = reference(t, amp[0], half_period)
+        theta_d[1] = reference(t, amp[1], half_period)
+        measure(x, q, quant, theta, theta_m, ia)
+        controller_step_inplace(kind, st, theta, theta_m, ia, theta_d, cp, u, diag)
+        command_on_bus(u, q, quant, u_bus)
+        e1 = theta_d[0] - x[0]
+        e2 = theta_d[1] - x[1]
+        if record:
+            row = trace[k]
+            row[0] = t
+            row[1] = theta_d[0]
+            row[2] = theta_d[1]
+            for i in range(N_STATES):
+                row[3 + i] = x[i]
+            row[13] = u_bus[0]
+            row[14] = u_bus[1]
+            row[15] = e1
+            row[16] = e2
+            for j in range(2):
+                row[17 + j] = diag[j, 1]
+                row[19 + j] = diag[j, 2]
+                row[21 + j] = diag[j, 3]
+                s = 0.0
+                for r in range(9):
+                    s += st[j, S_THETA + r] ** 2
+                # Theta used to compute u_k is the one before this step's update; the norm
+                # recorded here is after it (the value entering step k+1)
+                row[23 + j] = math.sqrt(s)
+        if k == steps:
+            break
+        acc += ts * (e1 * e1 + e2 * e2)
+        rk4_period(x, u_bus, t, ts, substeps, p)
+        if not inside_envelope(x, p):
+            diverged = True
+            break
+    total = steps * ts
+    if diverged:
+        return DIVERGED_COST, k + 1, True
+    return acc / total, steps, False
+
+
+@njit(cache=True, parallel=True)
+def cost_batch_kernel(gains, x0, p, cp, kind, steps, substeps, q, quant, amp, half_period):
+    """CF for each row (kp, kd, ki) of ``gains``, in parallel over rows (deterministic per row)."""
+    n = gains.shape[0]
+    out = np.empty(n)
+    empty = np.zeros((0, N_TRACE))
+    for i in prange(n):
+        cpi = cp.copy()
+        cpi[C_KP] = gains[i, 0]
+        cpi[C_KD] = gains[i, 1]
+        cpi[C_KI] = gains[i, 2]
+        cost, _, _ = closed_loop_kernel(x0, p, cpi, kind, steps, substeps, q, quant, amp,
+                                        half_period, empty)
+        out[i] = cost if math.isfinite(cost) else DIVERGED_COST
+    return out
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A closed-loop run sampled at the control period (columns: :data:`TRACE_COLUMNS`)."""
+
+    data: np.ndarray  # (n, N_TRACE)
+    cost: float  # CF of SYSTEM.md §5
+    diverged: bool
+    config: Config
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[:, TRACE_COLUMNS.index(name)]
+
+    def pair(self, stem: str) -> np.ndarray:
+        """Columns stem1, stem2 as an (n, 2) array."""
+        return np.stack([self[f"{stem}1"], self[f"{stem}2"]], axis=1)
+
+
+def kernel_args(cfg: Config):
+    """The positional arguments the kernels take after the controller params."""
+    sim = cfg.simulation
+    return (
+        cfg.plant.x0(), pack_plant(cfg.plant), pack_controller(cfg),
+        CONTROLLER_KINDS[cfg.controller.kind], n_steps(cfg), sim.substeps,
+        quantization_table(), sim.quantize, np.array(sim.reference.amplitude, dtype=float),
+        sim.reference.half_period,
+    )
+
+
+def simulate(cfg: Config) -> Trace:
+    """Run the closed loop of ``cfg`` and return the recorded trace."""
+    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
+    trace = np.full((steps + 1, N_TRACE), np.nan)
+    cost, done, diverged = closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, hp, trace)
+    rows = done + 1 if not diverged else done
+    return Trace(trace[:rows], float(cost), bool(diverged), cfg)
+
+
+def cost_of_gains(cfg: Config, gains: np.ndarray) -> np.ndarray:
+    """CF for each (kp, kd, ki) row of ``gains`` (n, 3), all cores; diverged runs cost DIVERGED_COST."""
+    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
+    g = np.ascontiguousarray(np.atleast_2d(gains), dtype=np.float64)
+    return cost_batch_kernel(g, x0, p, cp, kind, steps, substeps, q, quant, amp, hp)
+
+
+def initial_controller_state() -> np.ndarray:
+    return initial_state()
