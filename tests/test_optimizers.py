@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import rosen
 
@@ -261,6 +261,8 @@ def test_ga_positions_never_leave_box(crossover, mutation):
 
 
 @settings(max_examples=300, deadline=None)
+@example(x=[0.0, 600.0, 20.0], v=[1.0, 1.0, 1.0], rule="reflect")
+@example(x=[-1e-300, 600.0000001, 40.0], v=[1.0, -1.0, 1.0], rule="reflect")
 @given(
     x=st.lists(st.floats(-1e6, 1e6), min_size=3, max_size=3),
     v=st.lists(st.floats(-1e6, 1e6), min_size=3, max_size=3),
@@ -284,6 +286,9 @@ def test_boundary_rule_property(x, v, rule):
 
 def test_reflect_simple_cases():
     lb, ub = np.array([0.0]), np.array([10.0])
+    for x0 in (0.0, 10.0, 4.0):  # on the wall or inside: untouched
+        x, v = _apply_boundary(np.array([[x0]]), np.array([[1.0]]), lb, ub, "reflect")
+        assert x[0, 0] == x0 and v[0, 0] == 1.0
     x, v = _apply_boundary(np.array([[12.0]]), np.array([[5.0]]), lb, ub, "reflect")
     assert x[0, 0] == 8.0 and v[0, 0] == -5.0
     x, v = _apply_boundary(np.array([[-3.0]]), np.array([[-4.0]]), lb, ub, "reflect")

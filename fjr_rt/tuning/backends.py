@@ -18,6 +18,11 @@ so an optimizer run is bit-identical whatever backend evaluates it, provided
   ``functools.partial`` of one, or an instance of a module-level class).
 * :class:`DaskBackend` — ``dask.distributed``; optional extra
   (``pip install 'fjr[cluster]'``), imported lazily.
+
+Note on ``fork``: on Linux the default start method forks the parent. If the
+parent has already started a threaded runtime (e.g. a numba ``parallel=True``
+kernel with the ``omp``/``workqueue`` threading layer), forked children can
+hang; pass ``mp_context="forkserver"`` (or ``"spawn"``) in that case.
 """
 from __future__ import annotations
 

@@ -90,8 +90,9 @@ def _apply_boundary(x, v, lb, ub, rule):
         t = (x - lb) / span
         k = np.floor(t)  # number of walls crossed (signed); odd -> direction flipped
         y = (x - lb) - k * span  # in [0, span)
-        odd = (k.astype(np.int64) % 2) != 0
-        x = np.where(odd, ub - y, lb + y)
+        out = (x < lb) | (x > ub)  # components on or inside the walls are untouched
+        odd = out & ((k.astype(np.int64) % 2) != 0)
+        x = np.where(out, np.where(odd, ub - y, lb + y), x)
         v = np.where(odd, -v, v)
         x = np.clip(x, lb, ub)  # guards the last ulp
     else:  # pragma: no cover - validated earlier
