@@ -73,7 +73,7 @@ class ReferenceConfig:
 @dataclass(frozen=True)
 class SimulationConfig:
     duration: float = 20.0  # s
-    substeps: int = 8  # RK4 steps per control period
+    substeps: int = 2  # RK4 steps per control period
     quantize: bool = True  # sensor and command quantization (plant_emulator.sensors)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 

@@ -211,3 +211,24 @@ def cost_of_gains(cfg: Config, gains: np.ndarray) -> np.ndarray:
 
 def initial_controller_state() -> np.ndarray:
     return initial_state()
+
+
+def summarize_trace(trace: Trace):
+    """:class:`fjr_rt.metrics.Summary` of a simulated trace."""
+    from .metrics import summarize
+
+    return summarize(trace["t"], trace.pair("E"), trace.pair("u"), trace.cost,
+                     trace.config.controller.u_max, trace.diverged)
+
+
+def write_trace(trace: Trace, path) -> None:
+    """Write the trace as CSV (header = column names) or NPZ, by the file suffix."""
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".npz":
+        np.savez_compressed(path, columns=np.array(TRACE_COLUMNS), data=trace.data, cost=trace.cost)
+    else:
+        np.savetxt(path, trace.data, delimiter=",", header=",".join(TRACE_COLUMNS), comments="",
+                   fmt="%.10g")

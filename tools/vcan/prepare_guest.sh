@@ -122,7 +122,7 @@ done
 mount --move /proc /newroot/proc || die "move /proc"
 mount --move /sys /newroot/sys || die "move /sys"
 mount --move /dev /newroot/dev || die "move /dev"
-echo "fjr-vcan-init: switching root to the host file system, run $RUN"
+echo "fjr-vcan-init: [$(cut -d" " -f1 /proc/uptime)] switching root to the host file system, run $RUN"
 exec switch_root /newroot /bin/bash "$RUN/guest.sh"
 '
 

@@ -94,6 +94,7 @@ finish() {
     sleep 60
 }
 # Guest-private scratch space: nothing of the host's /run, /tmp, /dev/shm is touched.
+say "[$(cut -d" " -f1 /proc/uptime)] guest script started"
 mount -t tmpfs -o mode=755,size=64m tmpfs /run
 if [ "$TMP_IN_GUEST" = tmpfs ]; then
     mount -t tmpfs -o mode=1777 tmpfs /tmp

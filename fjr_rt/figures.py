@@ -1,0 +1,96 @@
+"""PNG figures equivalent to the paper's (Figs. 3-6, 9, 10-11), from a trace."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from .sim import Trace  # noqa: E402
+
+JOINT_COLORS = ("tab:blue", "tab:red")
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def reference_figure(tr: Trace, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    for j in (1, 2):
+        ax.plot(tr["t"], tr[f"theta_d{j}"], color=JOINT_COLORS[j - 1], ls="--" if j == 2 else "-",
+                label=f"θd{j}")
+    ax.set(xlabel="t [s]", ylabel="rad", title="Desired trajectory (Fig. 3)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def tracking_figure(tr: Trace, path: Path, title: str) -> Path:
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    for j in (1, 2):
+        ax = axes[0, j - 1]
+        ax.plot(tr["t"], tr[f"theta_d{j}"], "k--", lw=1, label="θd")
+        ax.plot(tr["t"], tr[f"theta{j}"], color=JOINT_COLORS[j - 1], label="θ")
+        ax.set(ylabel="rad", title=f"joint {j}")
+        ax.legend(loc="upper left")
+        ax.grid(alpha=0.3)
+        ax = axes[1, j - 1]
+        ax.plot(tr["t"], tr[f"E{j}"], color=JOINT_COLORS[j - 1])
+        ax.set(xlabel="t [s]", ylabel="E = θd − θ [rad]")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def voltage_figure(tr: Trace, path: Path, title: str) -> Path:
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for j in (1, 2):
+        ax = axes[j - 1]
+        ax.plot(tr["t"], tr[f"u{j}"], color=JOINT_COLORS[j - 1], lw=0.6)
+        ax.axhline(tr.config.controller.u_max, color="k", lw=0.6, ls=":")
+        ax.axhline(-tr.config.controller.u_max, color="k", lw=0.6, ls=":")
+        ax.set(ylabel=f"u{j} [V]")
+        ax.grid(alpha=0.3)
+    axes[1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def adaptation_figure(tr: Trace, path: Path, title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for j in (1, 2):
+        ax.plot(tr["t"], tr[f"Theta_norm{j}"], color=JOINT_COLORS[j - 1], label=f"‖Θ{j}‖")
+    ax.set(xlabel="t [s]", ylabel="‖Θ‖ [V]", title=title)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def case_figures(tr: Trace, case: int | None, out: Path) -> list[Path]:
+    """The figure set of a case, named after the paper's figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    if case == 2:
+        return [
+            tracking_figure(tr, out / "fig9_tracking.png", "Tracking with PSO gains (Fig. 9)"),
+            voltage_figure(tr, out / "fig9b_voltages.png", "Motor voltages, PSO gains"),
+            adaptation_figure(tr, out / "fig9c_adaptation.png", "Adaptive parameters, PSO gains"),
+        ]
+    if case == 3:
+        return [
+            tracking_figure(tr, out / "fig10_tracking.png", "Tracking under disturbance (Fig. 10)"),
+            voltage_figure(tr, out / "fig11_voltages.png", "Motor voltages under disturbance (Fig. 11)"),
+            adaptation_figure(tr, out / "fig11b_adaptation.png", "Adaptive parameters under disturbance"),
+        ]
+    return [
+        reference_figure(tr, out / "fig3_reference.png"),
+        tracking_figure(tr, out / "fig4_tracking.png", "Tracking (Fig. 4)"),
+        voltage_figure(tr, out / "fig5_voltages.png", "Motor voltages (Fig. 5)"),
+        adaptation_figure(tr, out / "fig6_adaptation.png", "Adaptation of parameters (Fig. 6)"),
+    ]
