@@ -1,0 +1,191 @@
+"""Compiled codec == cantools; value clamping and rejection; quantization bit-identity."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from fjr_rt.protocol import CMD, FB_DRIVE, FB_ENC1, FB_ENC2, Protocol, Receiver
+from plant_emulator import sensors
+
+PROTO = Protocol()
+DB = PROTO.db
+NAMES = sorted(PROTO.codecs)
+
+
+def _raw_strategy(s):
+    return st.integers(s.raw_min, s.raw_max)
+
+
+@st.composite
+def message_and_raws(draw):
+    name = draw(st.sampled_from(NAMES))
+    codec = PROTO.codecs[name]
+    raws = [draw(_raw_strategy(s)) for s in codec.signals]
+    counter = draw(st.integers(0, 14))
+    return name, raws, counter
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(message_and_raws())
+def test_encode_equals_cantools(case):
+    name, raws, counter = case
+    codec = PROTO.codecs[name]
+    values = [s.to_physical(r) for s, r in zip(codec.signals, raws)]
+    ours = codec.encode(*values, counter)
+    msg = DB.get_message_by_name(name)
+    ref = msg.encode({"crc": ours[0], "counter": counter, **dict(zip(codec.signal_names, values))},
+                     scaling=True, strict=True)
+    assert ours == ref
+
+
+@settings(max_examples=400, deadline=None)
+@given(message_and_raws())
+def test_decode_equals_cantools(case):
+    name, raws, counter = case
+    codec = PROTO.codecs[name]
+    msg = DB.get_message_by_name(name)
+    # build the frame with cantools alone (raw values), then fix the CRC
+    raw_dict = {"crc": 0, "counter": counter, **dict(zip(codec.signal_names, raws))}
+    frame = bytearray(msg.encode(raw_dict, scaling=False, strict=False))
+    from fjr_rt.protocol import crc8_e2e
+    frame[0] = crc8_e2e(codec.data_id, frame[1:])
+    err, n, ours = codec.decode(bytes(frame))
+    assert err == 0 and n == counter
+    ref = msg.decode(bytes(frame), decode_choices=False, scaling=True)
+    assert ref["crc"] == frame[0] and ref["counter"] == counter
+    for sig, v in zip(codec.signal_names, ours):
+        assert v == ref[sig] and type(v) is type(ref[sig]) or float(v) == float(ref[sig]), sig
+        assert struct.pack("<d", float(v)) == struct.pack("<d", float(ref[sig]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(NAMES), st.data())
+def test_random_physical_values_round_trip_like_cantools(name, data):
+    """Arbitrary in-range floats (not exactly on a half count: cantools rounds half to even,
+    we round half away from zero like sensors.quantize)."""
+    codec = PROTO.codecs[name]
+    vals = []
+    for s in codec.signals:
+        if s.is_integer:
+            vals.append(data.draw(st.integers(s.raw_min, s.raw_max)))
+        else:
+            v = data.draw(st.floats(s.minimum, s.maximum, allow_nan=False))
+            frac = (v / s.scale) % 1.0
+            assume(frac != 0.5)
+            vals.append(v)
+    ours = codec.encode(*vals, 3)
+    msg = DB.get_message_by_name(name)
+    ref = msg.encode({"crc": ours[0], "counter": 3, **dict(zip(codec.signal_names, vals))})
+    assert ours == ref
+    assert msg.decode(ours, decode_choices=False) == {
+        "crc": ours[0], "counter": 3, **dict(zip(codec.signal_names, codec.decode(ours)[2]))}
+
+
+def test_encode_clamps_to_physical_range():
+    cmd = PROTO.codecs[CMD]
+    _, _, (u1, u2, *_rest) = cmd.decode(cmd.encode(1e9, -1e9, 1, 1, 0, 0))
+    assert (u1, u2) == (40.0, -40.0)
+    _, _, (u1, u2, *_rest) = cmd.decode(cmd.encode(math.inf, -math.inf, 1, 1, 0, 0))
+    assert (u1, u2) == (40.0, -40.0)
+    _, _, (u1, u2, en1, en2, seq) = cmd.decode(cmd.encode(math.nan, 40.000001, 7, -3, 1 << 20, 0))
+    assert (u1, u2, en1, en2, seq) == (0.0, 40.0, 1, 0, 16383)  # NaN -> 0 V, ints clamp
+    enc = PROTO.codecs[FB_ENC1]
+    _, _, (th, thm) = enc.decode(enc.encode(100.0, -5000.0, 0))
+    assert th == sensors.THETA.maximum and thm == sensors.THETA_M.minimum
+    drv = PROTO.codecs[FB_DRIVE]
+    _, _, vals = drv.decode(drv.encode(1e6, -1e6, True, False, 1, 0, 0, 1, np.int64(9), 0))
+    assert vals == (sensors.CURRENT.maximum, sensors.CURRENT.minimum, 1, 0, 1, 0, 0, 1, 9)
+
+
+def test_dict_encode_checks_signal_names():
+    with pytest.raises(KeyError):
+        PROTO.codecs[CMD].encode_dict({"u1": 0.0}, 0)
+    with pytest.raises(KeyError):
+        PROTO.codecs[FB_ENC1].encode_dict({"theta1": 0.0, "theta_m1": 0.0, "tehta": 1}, 0)
+
+
+def test_decode_rejects_out_of_range_raw():
+    """A correctly protected frame whose raw value maps outside [min, max] is rejected."""
+    from fjr_rt.protocol import crc8_e2e
+    rx = Receiver(PROTO)
+    msg = DB.get_message_by_name(CMD)
+    for raw in (20481, -20481, 32767, -32768):
+        frame = bytearray(msg.encode({"crc": 0, "counter": 0, "u1": raw, "u2": 0, "enable1": 0,
+                                      "enable2": 0, "cmd_seq": 0}, scaling=False, strict=False))
+        frame[0] = crc8_e2e(PROTO.codecs[CMD].data_id, frame[1:])
+        assert PROTO.codecs[CMD].decode(bytes(frame))[0] == 5
+        assert rx.receive_raw(0x201, bytes(frame))[1] is None
+    hb = DB.get_message_by_name("HEARTBEAT_EMULATOR")
+    frame = bytearray(hb.encode({"crc": 0, "counter": 0, "state": 9, "mode": 3,
+                                 "session_nonce": 1, "hb_seq": 0}, scaling=False, strict=False))
+    frame[0] = crc8_e2e(PROTO.codecs["HEARTBEAT_EMULATOR"].data_id, frame[1:])
+    assert PROTO.codecs["HEARTBEAT_EMULATOR"].decode(bytes(frame))[0] == 5  # state 9 unknown
+    assert rx.receive_raw(0x702, bytes(frame))[2].name == "ERROR"
+    assert rx.error_counts["range"] == 5
+
+
+# ------------------------------------------------------- offline == lock-step numbers
+def _bits(x: float) -> bytes:
+    return struct.pack("<d", x)  # bit pattern: also tells 0.0 from -0.0
+
+
+@pytest.mark.parametrize("name, res_list", [
+    (CMD, (sensors.VOLTAGE, sensors.VOLTAGE)),
+    (FB_ENC1, (sensors.THETA, sensors.THETA_M)),
+    (FB_ENC2, (sensors.THETA, sensors.THETA_M)),
+    (FB_DRIVE, (sensors.CURRENT, sensors.CURRENT)),
+])
+def test_offline_quantize_is_bit_identical_to_decode_of_encode(name, res_list):
+    codec = PROTO.codecs[name]
+    rng = np.random.default_rng(4)
+    n_analog = len(res_list)
+    extras = [0] * (len(codec.signals) - n_analog)
+    for res in res_list:
+        assert res.name.startswith(("theta", "current", "voltage"))
+    samples = []
+    for res in res_list:
+        span = res.maximum - res.minimum
+        x = np.concatenate([
+            rng.uniform(res.minimum - 0.1 * span, res.maximum + 0.1 * span, 4000),
+            rng.normal(0.0, res.scale * 50, 2000),  # around zero, many small counts
+            (np.arange(-200, 200) + 0.5) * res.scale,  # exact half counts (ties)
+            np.array([0.0, -0.0, res.minimum, res.maximum, 1e300, -1e300, np.inf, -np.inf,
+                      np.nan, res.scale * 0.49999999, -res.scale * 0.5]),
+        ])
+        samples.append(x)
+    n = min(len(s) for s in samples)
+    for k in range(n):
+        xs = [float(s[k]) for s in samples]
+        _, _, decoded = codec.decode(codec.encode(*xs, *extras, k % 15))
+        for x, res, y in zip(xs, res_list, decoded):
+            q = sensors.quantize(x, res.scale, res.minimum, res.maximum)
+            assert _bits(q) == struct.pack("<d", y), (name, x, q, y)
+
+
+def test_quantization_table_rows_match_dbc():
+    table = sensors.quantization_table()
+    rows = {sensors.Q_THETA: "theta1", sensors.Q_THETA_M: "theta_m1",
+            sensors.Q_CURRENT: "ia1", sensors.Q_VOLTAGE: "u1"}
+    for row, sig_name in rows.items():
+        sig = next(s for m in DB.messages for s in m.signals if s.name == sig_name)
+        assert tuple(table[row]) == (sig.scale, sig.minimum, sig.maximum)
+
+
+def test_codec_speed_smoke():
+    """Not a benchmark (see benchmarks/bench_codec.py): just catch a 10x regression."""
+    import time
+    enc = PROTO.codecs[FB_ENC1].encode
+    dec = PROTO.codecs[FB_ENC1].decode
+    frame = enc(0.5, 100.0, 0)
+    t0 = time.perf_counter()
+    for _ in range(20000):
+        enc(0.5, 100.0, 0)
+        dec(frame)
+    per_frame = (time.perf_counter() - t0) / 20000 / 2
+    assert per_frame < 50e-6
