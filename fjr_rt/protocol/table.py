@@ -30,6 +30,20 @@ def _res(scale: float) -> str:
     return f"{scale:g}"
 
 
+def _runs(mask: int) -> list[tuple[int, int]]:
+    """(start, length) of each run of set bits of a 64-bit mask."""
+    runs, b = [], 0
+    while b < 64:
+        if mask >> b & 1:
+            start = b
+            while b < 64 and mask >> b & 1:
+                b += 1
+            runs.append((start, b - start))
+        else:
+            b += 1
+    return runs
+
+
 def markdown_table(db=None) -> str:
     db = load_database() if db is None else db
     codecs = build_codecs(db)
@@ -49,9 +63,8 @@ def markdown_table(db=None) -> str:
                 f"{'yes' if s.signed else 'no'} | {_res(s.scale)} | {s.unit} | "
                 f"[{_num(s.minimum)}, {_num(s.maximum)}] | {values} |"
             )
-        if codec.reserved_mask:
-            bits = [b for b in range(64) if codec.reserved_mask >> b & 1]
-            lines.append(f"| | | | | *reserved (0)* | {bits[0]} | {len(bits)} | | | | | |")
+        for start, length in _runs(codec.reserved_mask):
+            lines.append(f"| | | | | *reserved (0)* | {start} | {length} | | | | | |")
     return "\n".join(lines)
 
 
