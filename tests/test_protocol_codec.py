@@ -60,7 +60,7 @@ def test_decode_equals_cantools(case):
     ref = msg.decode(bytes(frame), decode_choices=False, scaling=True)
     assert ref["crc"] == frame[0] and ref["counter"] == counter
     for sig, v in zip(codec.signal_names, ours):
-        assert v == ref[sig] and type(v) is type(ref[sig]) or float(v) == float(ref[sig]), sig
+        assert v == ref[sig], sig
         assert struct.pack("<d", float(v)) == struct.pack("<d", float(ref[sig]))
 
 

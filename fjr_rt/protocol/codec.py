@@ -1,6 +1,7 @@
 """Fast frame packers compiled at start-up from the DBC.
 
-cantools is the reference codec but costs tens of microseconds per frame. Here
+cantools is the reference codec but costs several microseconds per frame (about
+6-13 us to encode, 1.5-3 us to decode here, CRC not included). Here
 each message of the database is turned, once, into two specialised Python
 functions (source generated from the cantools signal definitions -- start bit,
 length, signedness, scale, offset, minimum, maximum -- then ``compile``d):

@@ -2,8 +2,7 @@
 
 CRC
     CRC-8, SAE J1850 polynomial 0x1D, start value 0x00, no input/output
-    reflection, no final XOR (the ``Crc_CalculateCRC8`` variant used by E2E
-    profile 11 with start value 0 and no final XOR). In "both bytes" data-ID
+    reflection, no final XOR, as in AUTOSAR E2E profiles 1 and 11. In "both bytes" data-ID
     mode it runs over: data-ID low byte, data-ID high byte, then data bytes
     1..7 of the frame; byte 0 carries the CRC. The rolling counter (low nibble
     of byte 1) is therefore covered by the CRC. Published vectors: data ID
