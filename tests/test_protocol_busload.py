@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
 from fjr_rt.protocol import LOCKSTEP_SET, REALTIME_SET, load_database
-from fjr_rt.protocol.busload import bus_load, fastest_period, frame_bits, table
+from fjr_rt.protocol.busload import bus_load, fastest_period, frame_bits, main, table
 
 
 def test_frame_bits_formula():
@@ -39,9 +36,8 @@ def test_lockstep_set_and_heartbeats():
     assert bus_load([8] * 4 + [(8, 0.1), (8, 0.1)], 1e-3, 1e6) == pytest.approx(0.5427)
 
 
-def test_table_and_cli():
+def test_table_and_cli(capsys):
     text = table()
     assert "54.0% (ok)" in text and "67.5% (over budget)" in text and "900 us" in text
-    out = subprocess.run([sys.executable, "-m", "fjr_rt.protocol.busload", "--period", "0.002"],
-                         capture_output=True, text=True, check=True).stdout
-    assert "27.0% (ok)" in out
+    main(["--period", "0.002"])
+    assert "27.0% (ok)" in capsys.readouterr().out

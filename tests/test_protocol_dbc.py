@@ -27,10 +27,11 @@ def test_shipped_dbc_equals_generator_output():
     assert default_dbc_path().read_text("utf-8") == shipped
 
 
-def test_generator_cli_prints_the_dbc():
-    out = subprocess.run([sys.executable, "-m", "fjr_rt.protocol.dbc_gen"], cwd=REPO,
-                         capture_output=True, text=True, check=True).stdout
-    assert out == generate_dbc()
+def test_generator_cli_prints_the_dbc(capsys):
+    # in-process (a subprocess would pay numba's import for nothing)
+    from fjr_rt.protocol.dbc_gen import main
+    main()
+    assert capsys.readouterr().out == generate_dbc()
 
 
 @pytest.mark.parametrize("signal, res", [
@@ -82,7 +83,7 @@ def test_load_database_from_path(tmp_path):
     assert [m.name for m in load_database(p).messages] == [m.name for m in load_database().messages]
 
 
-def test_markdown_table_lists_every_signal():
+def test_markdown_table_lists_every_signal(capsys):
     text = markdown_table()
     db = load_database()
     for m in db.messages:
@@ -90,9 +91,9 @@ def test_markdown_table_lists_every_signal():
         for s in m.signals:
             assert f"| {s.name} | {s.start} | {s.length} |" in text
     assert "2^-16" in text and "[-40, 40]" in text
-    out = subprocess.run([sys.executable, "-m", "fjr_rt.protocol.table"], cwd=REPO,
-                         capture_output=True, text=True, check=True).stdout
-    assert out.strip() == text.strip()
+    from fjr_rt.protocol.table import main
+    main([])
+    assert capsys.readouterr().out.strip() == text.strip()
 
 
 def test_candump_capture_decodes_with_cantools_cli(tmp_path):
