@@ -158,6 +158,15 @@ def controller_step(kind: int, state: np.ndarray, theta: np.ndarray, theta_m: np
     return u, new_state, diag
 
 
+@njit(cache=True)
+def theta_norm(st: np.ndarray, j: int) -> float:
+    """Euclidean norm of joint j's adaptive parameters (summed in rule order)."""
+    s = 0.0
+    for r in range(N_RULES):
+        s += st[j, S_THETA + r] ** 2
+    return math.sqrt(s)
+
+
 def lowpass_coefficient(cutoff_hz: float | None, ts: float) -> float:
     """First-order low-pass coefficient a = exp(-2 pi fc Ts); 0 (no filter) when fc is None or 0."""
     if not cutoff_hz:

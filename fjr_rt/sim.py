@@ -26,7 +26,7 @@ from .config import Config
 from .controller import (
     C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
     C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
-    controller_step_inplace, initial_state, lowpass_coefficient, reference, S_THETA,
+    controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -129,12 +129,9 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
                 row[17 + j] = diag[j, 1]
                 row[19 + j] = diag[j, 2]
                 row[21 + j] = diag[j, 3]
-                s = 0.0
-                for r in range(9):
-                    s += st[j, S_THETA + r] ** 2
                 # Theta used to compute u_k is the one before this step's update; the norm
                 # recorded here is after it (the value entering step k+1)
-                row[23 + j] = math.sqrt(s)
+                row[23 + j] = theta_norm(st, j)
         if k == steps:
             break
         acc += ts * (e1 * e1 + e2 * e2)

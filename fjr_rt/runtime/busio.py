@@ -1,0 +1,77 @@
+"""Bus access: python-can's standard CLI options plus ``--bus`` and a SocketCAN default.
+
+Like every python-can tool: ``-i/--interface``, ``-c/--channel`` (alias ``--bus``),
+``-b/--bitrate``, ``--bus-kwargs k=v ...``, and, when no interface is given, the
+``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE`` environment and python-can's
+config files. If none of those names an interface, SocketCAN is used (SYSTEM.md §7).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+import can
+import can.cli
+
+from ..config import ConfigError
+
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_CHANNEL = "vcan0"
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """python-can's bus options (can.cli) and ``--bus CHANNEL`` as the project's alias."""
+    can.cli.add_bus_arguments(parser, group_title="bus arguments (python-can)")
+    parser.add_argument("--bus", dest="channel", default=argparse.SUPPRESS, metavar="CHANNEL",
+                        help="CAN channel, e.g. vcan0 or can0 (same as --channel)")
+
+
+def bus_config(ns: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments for ``can.Bus`` from parsed options, env and config files."""
+    config: dict[str, Any] = {}
+    for key in ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing"):
+        if key in ns and getattr(ns, key) is not None:
+            config[key] = getattr(ns, key)
+    if "bus_kwargs" in ns and ns.bus_kwargs:
+        config.update(ns.bus_kwargs)
+    if "interface" not in config:
+        try:  # env and python-can config files, as can.Bus() would read them
+            loaded = can.util.load_config(config={k: v for k, v in config.items() if k == "channel"})
+            config.setdefault("interface", loaded["interface"])
+            if "channel" in loaded and loaded["channel"] is not None:
+                config.setdefault("channel", loaded["channel"])
+        except Exception:  # noqa: BLE001 - no interface configured anywhere
+            config["interface"] = DEFAULT_INTERFACE
+    config.setdefault("channel", os.environ.get("CAN_CHANNEL", DEFAULT_CHANNEL))
+    if config["interface"] == "udp_multicast":
+        config.setdefault("fd", False)  # classic CAN frames
+    return config
+
+
+def describe(config: dict[str, Any]) -> str:
+    extra = {k: v for k, v in config.items() if k not in ("interface", "channel")}
+    tail = " " + " ".join(f"{k}={v}" for k, v in extra.items()) if extra else ""
+    return f"{config['interface']}:{config['channel']}{tail}"
+
+
+def open_bus(config: dict[str, Any]) -> can.BusABC:
+    """Open the bus; failure is a one-line ConfigError naming the interface and channel."""
+    try:
+        return can.Bus(**config)
+    except Exception as exc:  # noqa: BLE001 - report any backend failure in one line
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"bus {describe(config)}: cannot open ({msg})") from None
+
+
+def vcan_available(channel: str = DEFAULT_CHANNEL) -> bool:
+    """True when a SocketCAN interface ``channel`` exists and opens on this host."""
+    if not os.path.exists(f"/sys/class/net/{channel}"):
+        return False
+    try:
+        bus = can.Bus(interface="socketcan", channel=channel)
+    except Exception:  # noqa: BLE001
+        return False
+    bus.shutdown()
+    return True

@@ -1,0 +1,337 @@
+"""fjr-controller's node: the controller of SYSTEM.md §3 at a fixed period on the bus.
+
+Lock-step (deterministic): per cycle k the controller takes the feedback of x(t_k),
+computes u_k, sends CMD(seq k) and SYNC(k+1); the emulator integrates exactly one
+period with u_k and answers with the feedback of x(t_{k+1}) (FB_DRIVE echoing seq k).
+SYNC(0) asks for x(t_0) without integrating.
+
+Real-time: cycles on absolute deadlines; each uses the newest valid feedback.
+
+Safety: no fresh valid feedback for ``watchdog_periods`` periods (real-time) or within
+``lockstep_timeout`` (lock-step) -> zero commands and FAULT; no peer within
+``startup_timeout`` -> FAULT; a peer with a new session nonce -> FAULT (never resumed
+silently); SIGINT/SIGTERM -> zero voltage, flush, exit 0.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..config import Config
+from ..controller import CONTROLLER_KINDS, controller_step_inplace, initial_state, reference, theta_norm
+from ..metrics import summarize
+from ..protocol import (
+    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
+    HEARTBEAT_EMULATOR, SYNC, EMCY_REASONS,
+)
+from ..sim import command_on_bus, n_steps, pack_controller
+from plant_emulator.sensors import quantization_table
+from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
+from .options import RuntimeOptions
+from .recorder import RunRecorder
+from .timing import Deadlines, now
+
+SEQ_MOD = 1 << 14
+NO_SEQ = SEQ_MOD - 1  # cmd_seq_echo before any command was applied
+
+TRACE_COLUMNS = (
+    "cycle", "t", "wall", "theta_d1", "theta_d2", "theta1", "theta2", "theta_m1", "theta_m2",
+    "ia1", "ia2", "u1", "u2", "E1", "E2", "e1", "e2", "de1", "de2", "theta_md1", "theta_md2",
+    "Theta_norm1", "Theta_norm2", "fb_age", "late_us", "compute_us",
+)
+
+
+class ControllerNode(BusNode):
+    role = "controller"
+
+    def __init__(self, bus, recorder: RunRecorder, cfg: Config, opts: RuntimeOptions, mode: str,
+                 duration: float | None = None) -> None:
+        super().__init__(bus, recorder, [FB_ENC1, FB_ENC2, FB_DRIVE, HEARTBEAT_EMULATOR, EMCY_EMULATOR],
+                         HEARTBEAT_CONTROLLER, EMCY_CONTROLLER, mode, opts.heartbeat_period,
+                         opts.max_delta_counter)
+        self.cfg = cfg
+        self.opts = opts
+        self.ts = cfg.controller.ts
+        self.steps = n_steps(cfg) if duration is None else int(round(duration / self.ts))
+        self.kind = CONTROLLER_KINDS[cfg.controller.kind]
+        self.cp = pack_controller(cfg)
+        self.q = quantization_table()
+        self.quant = cfg.simulation.quantize
+        self.amp = cfg.simulation.reference.amplitude
+        self.half_period = cfg.simulation.reference.half_period
+        self.st = initial_state()
+        self.u = np.zeros(2)
+        self.u_bus = np.zeros(2)
+        self.diag = np.zeros((2, 4))
+        self.theta = np.zeros(2)
+        self.theta_m = np.zeros(2)
+        self.ia = np.zeros(2)
+        self.theta_d = np.zeros(2)
+        self.peer = PeerTracker()
+        # newest feedback: values and arrival (monotonic s); a set is complete on FB_DRIVE
+        self._enc = {FB_ENC1: None, FB_ENC2: None}
+        self.fb_time = -math.inf  # arrival of the newest complete feedback set
+        self.fb_echo = -1
+        self.fb_sets = 0
+        self.drive_fault = False
+        self._cmd_sent_at = np.full(SEQ_MOD, np.nan)
+        self.errors = np.full((self.steps + 1, 2), np.nan)
+        self.commands = np.full((self.steps + 1, 2), np.nan)
+        self.cycles_done = 0
+        self.reenable_pending = False
+        self._sync_time = -math.inf
+        ix = self.index
+        self._i_enc = (ix[FB_ENC1]["theta1"], ix[FB_ENC1]["theta_m1"], ix[FB_ENC2]["theta2"], ix[FB_ENC2]["theta_m2"])
+        d = ix[FB_DRIVE]
+        self._i_drive = (d["ia1"], d["ia2"], d["fault1"], d["fault2"], d["cmd_seq_echo"])
+        h = ix[HEARTBEAT_EMULATOR]
+        self._i_hb = (h["session_nonce"], h["state"], h["mode"])
+        e = ix[EMCY_EMULATOR]
+        self._i_emcy = (e["reason"], e["detail"])
+
+    # -- frames --------------------------------------------------------------------
+    def handle(self, name: str | None, values: tuple | None, t: float) -> None:
+        if name is None:
+            return
+        if name == FB_DRIVE:
+            i1, i2, f1, f2, ie = self._i_drive
+            e1, e2 = self._enc[FB_ENC1], self._enc[FB_ENC2]
+            if e1 is None or e2 is None:
+                return  # incomplete set (start-up or a lost encoder frame): wait for the next
+            self.theta[0], self.theta_m[0] = e1
+            self.theta[1], self.theta_m[1] = e2
+            self.ia[0], self.ia[1] = values[i1], values[i2]
+            self.fb_echo = values[ie]
+            self.fb_time = t
+            self.fb_sets += 1
+            self._enc[FB_ENC1] = self._enc[FB_ENC2] = None
+            fault = bool(values[f1] or values[f2])
+            if fault and not self.drive_fault and self.state == "operational":
+                self.rec.event("drive_fault", echo=self.fb_echo)
+            self.drive_fault = fault
+            sent = self._cmd_sent_at[self.fb_echo] if self.fb_echo != NO_SEQ else math.nan
+            if sent == sent:
+                self.stats.rtt.append(t - sent)
+                self._cmd_sent_at[self.fb_echo] = math.nan
+        elif name == FB_ENC1 or name == FB_ENC2:
+            a, b, c, d = self._i_enc
+            self._enc[name] = (values[a], values[b]) if name == FB_ENC1 else (values[c], values[d])
+        elif name == HEARTBEAT_EMULATOR:
+            i_nonce, i_state, i_mode = self._i_hb
+            if self.peer.update(values[i_nonce], values[i_state], values[i_mode], t):
+                self.fault("peer_restarted", detail=values[i_nonce])
+            elif values[i_mode] not in (0, MODE_CODES[self.mode]):
+                self.fault("invalid_data", detail=values[i_mode], why="peer runs another timing mode")
+        elif name == EMCY_EMULATOR:
+            ir, idt = self._i_emcy
+            self.rec.event("peer_emergency", reason=EMCY_REASONS.get(values[ir], values[ir]),
+                           detail=values[idt])
+
+    def pump(self, until: float) -> None:
+        """Handle frames until monotonic time ``until``; at the deadline, drain what is queued."""
+        while True:
+            remaining = until - now()
+            name, values, t = self.poll(remaining if remaining > 0 else 0.0)
+            if name is not None:
+                self.handle(name, values, t)
+            elif remaining <= 0:
+                return
+
+    # -- control -------------------------------------------------------------------
+    def control(self, k: int, late: float, fb_age: float) -> None:
+        """Cycle k: controller step on the newest feedback, command on the bus, trace row."""
+        t0 = now()
+        t = k * self.ts
+        self.theta_d[0] = reference(t, self.amp[0], self.half_period)
+        self.theta_d[1] = reference(t, self.amp[1], self.half_period)
+        controller_step_inplace(self.kind, self.st, self.theta, self.theta_m, self.ia, self.theta_d,
+                                self.cp, self.u, self.diag)
+        command_on_bus(self.u, self.q, self.quant, self.u_bus)
+        if k < self.steps:
+            self._send_command(k)
+        compute = now() - t0
+        self.stats.add(late, compute)
+        st = self.st
+        n1 = theta_norm(st, 0)
+        n2 = theta_norm(st, 1)
+        dg = self.diag
+        E1, E2 = self.theta_d[0] - self.theta[0], self.theta_d[1] - self.theta[1]
+        self.errors[k] = (E1, E2)
+        self.commands[k] = self.u_bus
+        self.rec.row((k, t, time.time(), self.theta_d[0], self.theta_d[1], self.theta[0], self.theta[1],
+                      self.theta_m[0], self.theta_m[1], self.ia[0], self.ia[1], self.u_bus[0], self.u_bus[1],
+                      E1, E2, dg[0, 1], dg[1, 1], dg[0, 2], dg[1, 2], dg[0, 3], dg[1, 3], n1, n2,
+                      fb_age, late * 1e6, compute * 1e6))
+        self.cycles_done += 1
+
+    def _send_command(self, k: int) -> None:
+        seq = k % SEQ_MOD
+        enable = 0 if self.reenable_pending else 1
+        if self.reenable_pending:
+            self.reenable_pending = False
+        self._cmd_sent_at[seq] = now()
+        self.send(CMD, u1=float(self.u_bus[0]) if enable else 0.0, u2=float(self.u_bus[1]) if enable else 0.0,
+                  enable1=enable, enable2=enable, cmd_seq=seq)
+
+    def safe_stop_commands(self, repeats: int = 3) -> None:
+        """Zero voltage with the drives disabled, sent a few times (lossy bus)."""
+        for _ in range(repeats):
+            self.send(CMD, u1=0.0, u2=0.0, enable1=0, enable2=0, cmd_seq=NO_SEQ)
+
+    def fault(self, reason: str, detail: int = 0, **info) -> None:
+        if self.state == "fault":
+            return
+        self.fault_reason = reason
+        self.set_state("fault", reason=reason, detail=detail, **info)
+        self.safe_stop_commands()
+        self.emergency(reason, detail)
+        self.heartbeat(now(), force=True)
+
+    # -- start-up ------------------------------------------------------------------
+    def wait_for_peer(self, deadline: float) -> bool:
+        """PRE_OPERATIONAL: heartbeats out, until the emulator's heartbeat arrives."""
+        self.set_state("pre_operational")
+        while self.peer.nonce is None and self.state != "fault":
+            if self.stop_requested:
+                return False
+            t = now()
+            if t > deadline:
+                self.fault("startup_timeout", why="no emulator heartbeat")
+                return False
+            self.heartbeat(t)
+            self.pump(min(t + 0.02, deadline))
+        return self.state != "fault"
+
+    # -- runs ----------------------------------------------------------------------
+    def run(self) -> int:
+        self.rec.event("start", role=self.role, mode=self.mode, steps=self.steps, ts=self.ts,
+                       nonce=f"{self.nonce:08x}", controller=self.cfg.controller.kind)
+        try:
+            if self.mode == "lockstep":
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        except BusDown as exc:
+            self.fault("bus_error", why=str(exc))
+        except Exception as exc:  # noqa: BLE001 - record, fail safe, report in one line
+            self.rec.event("internal_error", error=repr(exc))
+            try:
+                self.fault("internal_error", why=repr(exc))
+            except Exception:  # noqa: BLE001
+                pass
+            self.finish()
+            raise
+        return self.finish()
+
+    def _await_feedback(self, echo: int, deadline: float) -> bool:
+        """Lock-step: handle frames until the feedback set echoing ``echo`` arrives."""
+        while self.fb_echo != echo or self.fb_time < self._sync_time:
+            t = now()
+            if self.stop_requested or self.state == "fault":
+                return False
+            if t > deadline:
+                return False
+            name, values, ta = self.poll(deadline - t)
+            if name is not None:
+                self.handle(name, values, ta)
+            self.heartbeat(now())
+        return True
+
+    def _run_lockstep(self) -> None:
+        start_deadline = now() + self.opts.startup_timeout
+        if not self.wait_for_peer(start_deadline):
+            return
+        # SYNC(0): report x(t0); retried until the start-up deadline (peer may still be joining)
+        while True:
+            self._sync_time = now()
+            self.send(SYNC, cycle=0)
+            if self._await_feedback(NO_SEQ, min(now() + self.opts.lockstep_timeout, start_deadline)):
+                break
+            if self.stop_requested or self.state == "fault":
+                return
+            if now() > start_deadline:
+                self.fault("startup_timeout", why="no feedback to SYNC(0)")
+                return
+        self.set_state("operational")
+        for k in range(self.steps + 1):
+            self.control(k, 0.0, 0.0)
+            self.rec.maybe_flush()
+            if k == self.steps or self.stop_requested:
+                break
+            self._sync_time = now()
+            self.send(SYNC, cycle=k + 1)
+            if not self._await_feedback(k % SEQ_MOD, now() + self.opts.lockstep_timeout):
+                if self.stop_requested or self.state == "fault":
+                    break
+                self.fault("feedback_timeout", detail=k, why=f"no lock-step reply for cycle {k + 1}")
+                break
+
+    def _run_realtime(self) -> None:
+        start_deadline = now() + self.opts.startup_timeout
+        if not self.wait_for_peer(start_deadline):
+            return
+        self._sync_time = -math.inf
+        while self.fb_sets == 0:  # first complete feedback set
+            if self.stop_requested or self.state == "fault":
+                return
+            t = now()
+            if t > start_deadline:
+                self.fault("startup_timeout", why="no feedback")
+                return
+            self.heartbeat(t)
+            self.pump(min(t + 0.01, start_deadline))
+        self.set_state("operational")
+        watchdog = self.opts.watchdog_periods * self.ts
+        grid = Deadlines(self.ts, now())
+        k = 0
+        while k <= self.steps:
+            self.pump(grid.deadline)  # sleep in recv until the deadline, handling frames
+            t_wake = now()
+            late = t_wake - grid.deadline
+            if self.stop_requested or self.state == "fault":
+                break
+            fb_age = t_wake - self.fb_time
+            if fb_age > watchdog:
+                self.fault("feedback_timeout", detail=k,
+                           why=f"no fresh valid feedback for {fb_age * 1e3:.1f} ms at cycle {k}")
+                break
+            if self.drive_fault:
+                if self.opts.on_drive_fault == "fault":
+                    self.fault("invalid_data", detail=k, why="drive reports a fault (emulator watchdog)")
+                    break
+                self.reenable_pending = True  # explicit re-enable: one disabled command, then enabled
+            self.control(k, late, fb_age)
+            self.heartbeat(t_wake)
+            self.rec.maybe_flush()
+            skipped = grid.advance(now())
+            if skipped:
+                self.stats.overruns += 1
+                self.stats.skipped += skipped
+                self.rec.event("overrun", cycle=k, skipped=skipped)
+            k += 1 + skipped
+
+    # -- end -----------------------------------------------------------------------
+    def finish(self) -> int:
+        if self.state != "fault":
+            self.set_state("stopping", signal=self.stop_requested)
+            self.safe_stop_commands()
+            self.heartbeat(now(), force=True)
+        n = self.cycles_done
+        summary = self.base_summary()
+        summary.update({"steps": self.steps, "cycles_recorded": n, "ts": self.ts,
+                        "feedback_sets": self.fb_sets,
+                        "controller": self.cfg.controller.kind})
+        ok = np.isfinite(self.errors[:, 0])
+        if ok.any():
+            t = np.arange(self.steps + 1)[ok] * self.ts
+            err = self.errors[ok]
+            cost = float(np.sum(err[:-1] ** 2) * self.ts / max(t[-1] - t[0], self.ts)) if len(t) > 1 else math.nan
+            summary["metrics"] = summarize(t, err, self.commands[ok], cost, self.cfg.controller.u_max,
+                                           self.state == "fault").as_dict()
+        self.rec.write_summary(summary)
+        self.rec.event("stop", state=self.state, reason=self.fault_reason, cycles=n)
+        self.rec.close()
+        return EXIT_FAULT if self.state == "fault" else EXIT_OK

@@ -1,0 +1,184 @@
+"""What both HIL processes share: encoding and sending with a record, receiving through the
+E2E receiver, heartbeats with a session nonce, peer-restart detection, signals."""
+
+from __future__ import annotations
+
+import secrets
+import signal
+import sys
+import time
+from collections import Counter
+from typing import Any, Callable
+
+import can
+
+from ..protocol import Protocol, Receiver
+from ..protocol.dbc_gen import NODE_STATES, RUN_MODES
+from .recorder import RunRecorder
+from .timing import CycleStats, format_timing
+
+STATE_CODES = {name: code for code, name in NODE_STATES.items()}
+MODE_CODES = {name: code for code, name in RUN_MODES.items()}
+
+EXIT_OK = 0
+EXIT_FAULT = 3
+
+
+class BusNode:
+    """A process on the bus: one Protocol (tx counters), one Receiver, one recorder."""
+
+    role = "node"
+
+    def __init__(self, bus: can.BusABC, recorder: RunRecorder, rx_names: list[str],
+                 heartbeat_name: str, emcy_name: str, mode: str, heartbeat_period: float,
+                 max_delta_counter: int) -> None:
+        self.bus = bus
+        self.rec = recorder
+        self.proto = Protocol()
+        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=max_delta_counter)
+        self.nonce = secrets.randbits(32)
+        self.mode = mode
+        self.state = "boot"
+        self.fault_reason: str | None = None
+        self.sent: Counter[str] = Counter()
+        self.send_errors = 0
+        self.stats = CycleStats()
+        self._hb_name = heartbeat_name
+        self._emcy_name = emcy_name
+        self._hb_period = heartbeat_period
+        self._hb_next = 0.0
+        self._hb_seq = 0
+        self.stop_requested: str | None = None
+        self._fids = {n: self.proto.frame_id(n) for n in self.proto.codecs}
+        self._encoders: dict[str, Callable[..., bytes]] = {n: self.proto.encoder(n) for n in self.proto.codecs}
+        self._order = {n: self.proto.signal_names(n) for n in self.proto.codecs}
+        self.index = {n: {s: i for i, s in enumerate(self._order[n])} for n in self.proto.codecs}
+        # udp_multicast loops a process's own frames back to it; drop those echoes (SocketCAN
+        # does not deliver own frames unless asked to, so there a frame with one of our IDs
+        # is another node's and is counted as IGNORED by the receiver)
+        own = {n for n in self.proto.codecs if n not in rx_names}
+        self._own_ids = frozenset(self._fids[n] for n in own)
+        self._drop_own = echoes_own_frames(bus)
+        self.own_echoes = 0
+
+    # -- sending -------------------------------------------------------------------
+    def send(self, name: str, **values: Any) -> bool:
+        """Encode and send one frame; a bus error is counted and reported, never raised."""
+        order = self._order[name]
+        data = self._encoders[name](*(values.get(s, 0) for s in order))
+        msg = can.Message(arbitration_id=self._fids[name], data=data, is_extended_id=False,
+                          timestamp=time.time(), channel=self.rec.channel)
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.send_errors += 1
+            if self.send_errors == 1:
+                self.rec.event("bus_error", direction="tx", frame=name, error=str(exc))
+            return False
+        self.sent[name] += 1
+        self.rec.frame(msg)
+        return True
+
+    def heartbeat(self, t: float, force: bool = False) -> None:
+        if force or t >= self._hb_next:
+            self.send(self._hb_name, state=STATE_CODES[self.state], mode=MODE_CODES[self.mode],
+                      session_nonce=self.nonce, hb_seq=self._hb_seq & 0xFFF)
+            self._hb_seq += 1
+            self._hb_next = t + self._hb_period
+
+    def emergency(self, reason: str, detail: int = 0) -> None:
+        from ..protocol import EMCY_REASONS
+
+        codes = {v: k for k, v in EMCY_REASONS.items()}
+        self.send(self._emcy_name, reason=codes.get(reason, codes.get("internal_error", 0)),
+                  detail=detail & 0xFFFFFFFF, session_nonce_lo=self.nonce & 0xFFF)
+
+    def set_state(self, state: str, **info: Any) -> None:
+        if state != self.state:
+            self.rec.event("state", old=self.state, new=state, **info)
+            self.state = state
+
+    # -- receiving -----------------------------------------------------------------
+    def poll(self, timeout: float) -> tuple[str | None, tuple | None, float]:
+        """Receive at most one frame within ``timeout`` s; returns (name, values, arrival time).
+
+        Only fresh valid frames give a name; everything else is counted by the receiver.
+        A dead bus (interface down) is a bus error: recorded, then ``(None, None, t)``.
+        """
+        try:
+            msg = self.bus.recv(timeout=timeout)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.rx_error = str(exc)
+            self.rec.event("bus_error", direction="rx", error=str(exc))
+            raise BusDown(str(exc)) from None
+        t = time.monotonic()
+        if msg is None:
+            return None, None, t
+        if self._drop_own and msg.arbitration_id in self._own_ids:
+            self.own_echoes += 1
+            return None, None, t
+        if msg.timestamp is None or msg.timestamp == 0:
+            msg.timestamp = time.time()
+        self.rec.frame(msg)
+        name, values, _status = self.rx.receive_tuple(msg)
+        return name, values, t
+
+    # -- signals -------------------------------------------------------------------
+    def install_signal_handlers(self) -> None:
+        def request_stop(signum, _frame):
+            self.stop_requested = signal.Signals(signum).name
+
+        def report(_signum, _frame):
+            print(self.timing_report(), file=sys.stderr, flush=True)
+
+        signal.signal(signal.SIGINT, request_stop)
+        signal.signal(signal.SIGTERM, request_stop)
+        signal.signal(signal.SIGUSR1, report)
+
+    def timing_report(self) -> str:
+        s = self.stats.summary()
+        rx = self.rx.stats()["counts"]
+        frames = (f"  {'':<10} frames sent {sum(self.sent.values())}, received "
+                  + ", ".join(f"{k} {v}" for k, v in rx.items() if v))
+        return format_timing(self.role, s) + "\n" + frames
+
+    def base_summary(self) -> dict:
+        return {
+            "role": self.role,
+            "mode": self.mode,
+            "state": self.state,
+            "fault_reason": self.fault_reason,
+            "stop_signal": self.stop_requested,
+            "session_nonce": f"{self.nonce:08x}",
+            "frames_sent": dict(self.sent),
+            "frames_sent_total": sum(self.sent.values()),
+            "send_errors": self.send_errors,
+            "frames_received": self.rx.stats(),
+            "frames_logged": self.rec.frames_written,
+            "timing": self.stats.summary(),
+        }
+
+
+def echoes_own_frames(bus: can.BusABC) -> bool:
+    """True for interfaces that deliver a process's own frames back to it (udp_multicast)."""
+    return bool(getattr(bus, "echoes_own_frames", type(bus).__name__ == "UdpMulticastBus"))
+
+
+class BusDown(Exception):
+    """The bus failed on receive (e.g. the interface went down)."""
+
+
+class PeerTracker:
+    """Recognizes the peer by its heartbeat session nonce; a new nonce is a restart."""
+
+    def __init__(self) -> None:
+        self.nonce: int | None = None
+        self.state: int | None = None
+        self.mode: int | None = None
+        self.last_seen = 0.0
+
+    def update(self, nonce: int, state: int, mode: int, t: float) -> bool:
+        """Record a heartbeat; returns True when the peer restarted (nonce changed)."""
+        restarted = self.nonce is not None and nonce != self.nonce
+        self.nonce, self.state, self.mode, self.last_seen = nonce, state, mode, t
+        return restarted

@@ -1,0 +1,92 @@
+"""Run records that survive a crash: append-only files flushed at least every 100 ms.
+
+A run directory holds
+    frames.log    every frame sent and received, candump -L format (python-can
+                  CanutilsLogWriter; readable by can-utils and ``python -m cantools decode``)
+    trace.csv     one row per control cycle (or emulator step), floats as shortest repr
+    events.jsonl  state changes, faults, start/stop, one JSON object per line (flushed at once)
+    summary.json  written at the end: counters and timing statistics
+After a kill the files are complete up to the last flush; after a clean stop, complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import can
+import numpy as np
+
+FLUSH_INTERVAL = 0.1  # s
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        return str(int(v))
+    return repr(float(v))
+
+
+class RunRecorder:
+    def __init__(self, out_dir: str | Path, columns: Sequence[str], channel: str = "can0",
+                 flush_interval: float = FLUSH_INTERVAL) -> None:
+        self.dir = Path(out_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.channel = channel
+        self.columns = tuple(columns)
+        self._frames = open(self.dir / "frames.log", "w", buffering=1 << 16)
+        self._frame_writer = can.CanutilsLogWriter(self._frames, channel=channel)
+        self._trace = open(self.dir / "trace.csv", "w", buffering=1 << 16)
+        if self._trace.tell() == 0:
+            self._trace.write(",".join(self.columns) + "\n")
+        self._events = open(self.dir / "events.jsonl", "w", buffering=1)
+        self._rows: list[str] = []
+        self.flush_interval = flush_interval
+        self._last_flush = time.monotonic()
+        self.rows_written = 0
+        self.frames_written = 0
+        self.closed = False
+
+    # -- recording -----------------------------------------------------------------
+    def frame(self, msg: can.Message) -> None:
+        """Log one frame (sent or received); ``msg.timestamp`` must be set."""
+        self._frame_writer.on_message_received(msg)
+        self.frames_written += 1
+
+    def row(self, values: Iterable[Any]) -> None:
+        """One trace row; floats as their shortest round-trip repr (bit-exact on reading)."""
+        self._rows.append(",".join(map(_fmt, values)))
+        self.rows_written += 1
+
+    def event(self, kind: str, **fields: Any) -> None:
+        rec = {"t": time.time(), "event": kind, **fields}
+        self._events.write(json.dumps(rec, default=str) + "\n")
+
+    def maybe_flush(self, t: float | None = None) -> None:
+        t = time.monotonic() if t is None else t
+        if t - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._rows:
+            self._trace.write("\n".join(self._rows) + "\n")
+            self._rows.clear()
+        self._trace.flush()
+        self._frames.flush()
+        self._events.flush()
+        self._last_flush = time.monotonic()
+
+    def write_summary(self, summary: dict) -> None:
+        tmp = self.dir / "summary.json.tmp"
+        tmp.write_text(json.dumps(summary, indent=2, default=str) + "\n")
+        os.replace(tmp, self.dir / "summary.json")
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.flush()
+        for f in (self._trace, self._frames, self._events):
+            f.close()
+        self.closed = True

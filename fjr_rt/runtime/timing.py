@@ -1,0 +1,130 @@
+"""Fixed-period timing on absolute deadlines, cycle statistics, and real-time process setup."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+now = time.monotonic
+
+
+class Deadlines:
+    """Absolute deadlines on a fixed grid first, first + period, ...
+
+    When a cycle ends after the next deadline has already passed, the missed deadlines
+    are skipped and the grid phase is kept (as ros2_control's controller manager does),
+    rather than firing a burst of catch-up cycles.
+    """
+
+    def __init__(self, period: float, first: float) -> None:
+        self.period = period
+        self.deadline = first
+        self.skipped = 0
+
+    def advance(self, t_now: float) -> int:
+        """Move to the next deadline not yet passed at ``t_now``; returns deadlines skipped."""
+        self.deadline += self.period
+        if t_now > self.deadline:
+            missed = int((t_now - self.deadline) // self.period) + 1
+            self.deadline += missed * self.period
+            self.skipped += missed
+            return missed
+        return 0
+
+
+@dataclass
+class CycleStats:
+    """Per-cycle timing samples (seconds), kept in preallocated arrays."""
+
+    capacity: int = 1 << 20
+    lateness: np.ndarray = field(init=False)
+    compute: np.ndarray = field(init=False)
+    rtt: list[float] = field(default_factory=list)
+    n: int = 0
+    overruns: int = 0  # cycles that woke after their deadline had passed by > one period
+    skipped: int = 0  # whole periods skipped to keep phase
+
+    def __post_init__(self) -> None:
+        self.lateness = np.zeros(self.capacity)
+        self.compute = np.zeros(self.capacity)
+
+    def add(self, lateness: float, compute: float) -> None:
+        i = self.n % self.capacity
+        self.lateness[i] = lateness
+        self.compute[i] = compute
+        self.n += 1
+
+    def summary(self) -> dict:
+        m = min(self.n, self.capacity)
+
+        def q(a: np.ndarray) -> dict:
+            if m == 0:
+                return {"median_us": None, "p99_us": None, "max_us": None}
+            a = a[:m] * 1e6
+            return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
+                    "max_us": float(a.max())}
+
+        rtt = np.array(self.rtt[-100000:]) * 1e6
+        return {
+            "cycles": self.n,
+            "period_error": q(self.lateness),
+            "compute": q(self.compute),
+            "overruns": self.overruns,
+            "skipped_periods": self.skipped,
+            "round_trip": ({"median_us": float(np.median(rtt)), "p99_us": float(np.percentile(rtt, 99)),
+                            "max_us": float(rtt.max()), "samples": int(rtt.size)} if rtt.size else None),
+        }
+
+
+def format_timing(name: str, s: dict) -> str:
+    def f(d: dict | None, key: str) -> str:
+        return "n/a" if not d or d.get(key) is None else f"{d[key]:.0f}"
+
+    pe, cp, rt = s["period_error"], s["compute"], s.get("round_trip")
+    line = (f"  {name:<10} cycles {s['cycles']:>6}  period error median/p99/max "
+            f"{f(pe, 'median_us')}/{f(pe, 'p99_us')}/{f(pe, 'max_us')} us  overruns {s['overruns']}"
+            f"  compute median/p99 {f(cp, 'median_us')}/{f(cp, 'p99_us')} us")
+    if rt:
+        line += f"  round trip median/p99 {f(rt, 'median_us')}/{f(rt, 'p99_us')} us"
+    return line
+
+
+def setup_realtime(priority: int = 50, cpu: int | None = None, lock_memory: bool = True) -> dict:
+    """Ask for SCHED_FIFO, CPU affinity, locked memory and a frozen GC; report what was granted.
+
+    Every request falls back cleanly when not permitted (unprivileged user, container).
+    """
+    granted: dict[str, str] = {}
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        granted["sched"] = f"SCHED_FIFO {priority}"
+    except (PermissionError, OSError, AttributeError) as exc:
+        granted["sched"] = f"SCHED_OTHER (SCHED_FIFO refused: {getattr(exc, 'strerror', exc)})"
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            granted["affinity"] = f"CPU {cpu}"
+        except (OSError, ValueError) as exc:
+            granted["affinity"] = f"none ({getattr(exc, 'strerror', exc)})"
+    else:
+        granted["affinity"] = "none requested"
+    if lock_memory:
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            MCL_CURRENT, MCL_FUTURE = 1, 2
+            if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+                granted["memory"] = "locked (mlockall)"
+            else:
+                granted["memory"] = f"not locked ({os.strerror(ctypes.get_errno())})"
+        except OSError as exc:
+            granted["memory"] = f"not locked ({exc})"
+    gc.collect()
+    gc.freeze()
+    granted["gc"] = "frozen after start-up"
+    return granted

@@ -1,0 +1,13 @@
+"""fjr-emulator: the robot emulator process on a CAN bus."""
+
+import sys
+
+from fjr_rt.runtime.process import run_process
+
+
+def main(argv=None) -> int:
+    return run_process("emulator", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,312 @@
+"""fjr-emulator's node: the plant of SYSTEM.md §1 with its drives and sensors, on the bus.
+
+The plant is :func:`plant_emulator.dynamics.rk4_period` and the sensors are
+:func:`fjr_rt.sim.measure`: the very functions of the offline simulation.
+
+Drive: a command applies only while the drive is enabled. Without a valid command for
+``watchdog_periods`` control periods the drive latches a fault and applies 0 V from its
+next step until an explicit re-enable: a command with enable = 0 followed by one with
+enable = 1. A controller with a new session nonce also latches the fault.
+
+Lock-step: SYNC(c) integrates [t_{c-1}, t_c] with CMD(seq c-1) and publishes x(t_c);
+SYNC(0) publishes x(t_0). Real-time: the plant is held at its initial state (and its
+feedback published every period) until the first enabled command; from then on it
+advances with the wall clock in fixed steps, applying the newest command from the step
+after its arrival (zero-order hold), and publishes feedback every control period.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from fjr_rt.config import Config
+from fjr_rt.protocol import (
+    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
+    HEARTBEAT_EMULATOR, SYNC,
+)
+from fjr_rt.runtime.node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
+from fjr_rt.runtime.options import RuntimeOptions
+from fjr_rt.runtime.recorder import RunRecorder
+from fjr_rt.runtime.timing import Deadlines, now
+from fjr_rt.sim import measure
+
+from .dynamics import inside_envelope, rk4_period
+from .params import STATE_NAMES, pack_plant
+from .sensors import quantization_table
+
+SEQ_MOD = 1 << 14
+NO_SEQ = SEQ_MOD - 1
+
+TRACE_COLUMNS = ("step", "t", "wall") + STATE_NAMES + ("u1", "u2", "enabled", "latched", "cmd_seq")
+
+
+class EmulatorNode(BusNode):
+    role = "emulator"
+
+    def __init__(self, bus, recorder: RunRecorder, cfg: Config, opts: RuntimeOptions, mode: str,
+                 duration: float | None = None) -> None:
+        super().__init__(bus, recorder, [CMD, SYNC, HEARTBEAT_CONTROLLER, EMCY_CONTROLLER],
+                         HEARTBEAT_EMULATOR, EMCY_EMULATOR, mode, opts.heartbeat_period,
+                         opts.max_delta_counter)
+        self.cfg = cfg
+        self.opts = opts
+        self.ts = cfg.controller.ts
+        self.substeps = cfg.simulation.substeps
+        self.p = pack_plant(cfg.plant)
+        self.x = cfg.plant.x0()
+        self.u_max = cfg.plant.u_max
+        self.q = quantization_table()
+        self.quant = cfg.simulation.quantize
+        self.duration = duration
+        self.peer = PeerTracker()
+        # drive
+        self.enabled = False
+        self.latched = False
+        self.disable_seen = False  # a disabled command seen since the latch (re-enable armed)
+        self.u_applied = np.zeros(2)
+        self.applied_seq = NO_SEQ
+        self.latches = 0
+        # newest valid command
+        self.cmd_u = np.zeros(2)
+        self.cmd_enable = False
+        self.cmd_seq = NO_SEQ
+        self.cmd_time = -math.inf
+        self.cmd_fresh = False  # arrived since the last lock-step SYNC
+        self.commands = 0
+        self.missed = 0  # consecutive periods without a valid command
+        self.steps_done = 0
+        self.t_sim = 0.0
+        self.started = False
+        self._theta = np.zeros(2)
+        self._theta_m = np.zeros(2)
+        self._ia = np.zeros(2)
+        ix = self.index
+        c = ix[CMD]
+        self._i_cmd = (c["u1"], c["u2"], c["enable1"], c["enable2"], c["cmd_seq"])
+        self._i_sync = ix[SYNC]["cycle"]
+        h = ix[HEARTBEAT_CONTROLLER]
+        self._i_hb = (h["session_nonce"], h["state"], h["mode"])
+
+    # -- drive ---------------------------------------------------------------------
+    def latch(self, reason: str, detail: int = 0) -> None:
+        """Drive fault: 0 V from the next step until an explicit re-enable."""
+        if not self.latched:
+            self.latched = True
+            self.disable_seen = False
+            self.latches += 1
+            self.u_applied[:] = 0.0
+            self.rec.event("drive_latched", reason=reason, t_sim=self.t_sim, detail=detail)
+            self.emergency(reason, detail)
+
+    def _on_command(self, values: tuple, t: float) -> None:
+        i1, i2, e1, e2, iseq = self._i_cmd
+        enable = bool(values[e1] and values[e2])
+        self.cmd_u[0], self.cmd_u[1] = values[i1], values[i2]
+        self.cmd_enable = enable
+        self.cmd_seq = values[iseq]
+        self.cmd_time = t
+        self.cmd_fresh = True
+        self.commands += 1
+        if not enable:
+            self.enabled = False
+            if self.latched:
+                self.disable_seen = True
+        elif self.latched:
+            if self.disable_seen:
+                self.latched = False
+                self.enabled = True
+                self.missed = 0
+                self.rec.event("drive_reenabled", t_sim=self.t_sim)
+        else:
+            self.enabled = True
+
+    def handle(self, name: str | None, values: tuple | None, t: float) -> None:
+        if name is None:
+            return
+        if name == CMD:
+            self._on_command(values, t)
+        elif name == SYNC:
+            if self.mode == "lockstep":
+                self.lockstep_step(values[self._i_sync])
+        elif name == HEARTBEAT_CONTROLLER:
+            i_nonce, i_state, i_mode = self._i_hb
+            if self.peer.update(values[i_nonce], values[i_state], values[i_mode], t):
+                self.rec.event("peer_restarted", nonce=f"{values[i_nonce]:08x}")
+                self.latch("peer_restarted", values[i_nonce])
+                self.rx.reset()  # the new peer's counters start afresh
+        elif name == EMCY_CONTROLLER:
+            self.rec.event("peer_emergency", values=list(values))
+
+    # -- plant ---------------------------------------------------------------------
+    def _choose_voltage(self) -> None:
+        """The voltage applied over the next step: the command if enabled, else 0."""
+        if self.latched or not self.enabled:
+            self.u_applied[:] = 0.0
+        else:
+            self.u_applied[:] = self.cmd_u
+            self.applied_seq = self.cmd_seq
+
+    def integrate(self, t0: float, h: float, substeps: int) -> bool:
+        rk4_period(self.x, self.u_applied, t0, h, substeps, self.p)
+        self.steps_done += 1
+        if not inside_envelope(self.x, self.p):
+            self.rec.event("envelope_exceeded", t_sim=t0 + h, state=[float(v) for v in self.x])
+            self.latch("envelope_exceeded")
+            self.set_state("fault", reason="envelope_exceeded")
+            self.fault_reason = "envelope_exceeded"
+            return False
+        return True
+
+    def publish(self) -> None:
+        measure(self.x, self.q, self.quant, self._theta, self._theta_m, self._ia)
+        self.send(FB_ENC1, theta1=float(self._theta[0]), theta_m1=float(self._theta_m[0]))
+        self.send(FB_ENC2, theta2=float(self._theta[1]), theta_m2=float(self._theta_m[1]))
+        on = int(self.enabled and not self.latched)
+        sat = [int(abs(self.cmd_u[j]) >= self.u_max) if on else 0 for j in range(2)]
+        self.send(FB_DRIVE, ia1=float(self._ia[0]), ia2=float(self._ia[1]),
+                  enabled1=on, saturating1=sat[0], fault1=int(self.latched),
+                  enabled2=on, saturating2=sat[1], fault2=int(self.latched),
+                  cmd_seq_echo=self.applied_seq if on else NO_SEQ)
+
+    def record(self, step: int, t: float) -> None:
+        x = self.x
+        self.rec.row((step, t, time.time(), *map(float, x), float(self.u_applied[0]), float(self.u_applied[1]),
+                      int(self.enabled), int(self.latched), self.applied_seq))
+
+    # -- lock-step -----------------------------------------------------------------
+    def lockstep_step(self, cycle: int) -> None:
+        t0 = now()
+        if cycle == 0:
+            self.applied_seq = NO_SEQ
+            self.record(0, self.t_sim)
+            self.publish()
+            return
+        if self.cmd_fresh and self.cmd_seq == (cycle - 1) % SEQ_MOD:
+            self.missed = 0
+        else:
+            self.missed += 1
+            if self.missed >= self.opts.watchdog_periods:
+                self.latch("command_timeout", cycle)
+        self.cmd_fresh = False
+        self._choose_voltage()
+        if not self.enabled or self.latched:
+            self.applied_seq = NO_SEQ
+        t = (cycle - 1) * self.ts
+        ok = self.integrate(t, self.ts, self.substeps)
+        self.t_sim = cycle * self.ts
+        self.record(cycle, self.t_sim)
+        if ok:
+            self.publish()
+        self.stats.add(0.0, now() - t0)
+
+    def _run_lockstep(self) -> None:
+        self.set_state("operational")
+        end = None if self.duration is None else now() + self.duration
+        while not self.stop_requested and self.state != "fault":
+            t = now()
+            if end is not None and t > end:
+                break
+            self.heartbeat(t)
+            name, values, ta = self.poll(0.05)
+            if name is not None:
+                self.handle(name, values, ta)
+            self.rec.maybe_flush()
+
+    # -- real-time -----------------------------------------------------------------
+    def _run_realtime(self) -> None:
+        self.set_state("pre_operational")
+        ts = self.ts
+        h = self.opts.emulator_step or ts
+        per_period = max(1, int(round(ts / h)))
+        h = ts / per_period
+        substeps = max(1, int(round(self.substeps / per_period)))
+        watchdog = self.opts.watchdog_periods * ts
+        end = None if self.duration is None else now() + self.duration
+        grid = Deadlines(ts, now())
+        # hold the initial state until the first enabled command
+        while not self.stop_requested and not (self.enabled and self.cmd_enable):
+            t = now()
+            if end is not None and t > end:
+                return
+            self.heartbeat(t)
+            self.publish()
+            self.rec.maybe_flush()
+            self._pump(grid.deadline)
+            grid.advance(now())
+        self.set_state("operational")
+        self.rec.event("run_started", t_wall=time.time())
+        grid = Deadlines(h, now())
+        step = 0
+        while not self.stop_requested and self.state != "fault":
+            self._pump(grid.deadline)
+            t_wake = now()
+            if end is not None and t_wake > end:
+                break
+            late = t_wake - grid.deadline
+            t0 = now()
+            if not self.latched and t_wake - self.cmd_time > watchdog:
+                self.latch("command_timeout", step)
+            self._choose_voltage()
+            ok = self.integrate(self.t_sim, h, substeps)
+            step += 1
+            self.t_sim = step * h
+            if step % per_period == 0:
+                self.record(step // per_period, self.t_sim)
+                if ok:
+                    self.publish()
+            self.heartbeat(t_wake)
+            self.stats.add(late, now() - t0)
+            self.rec.maybe_flush()
+            skipped = grid.advance(now())
+            if skipped:  # keep simulated time = wall time: integrate the missed steps too
+                self.stats.overruns += 1
+                self.stats.skipped += skipped
+                for _ in range(skipped):
+                    if not self.integrate(self.t_sim, h, substeps):
+                        break
+                    step += 1
+                    self.t_sim = step * h
+                    if step % per_period == 0:
+                        self.record(step // per_period, self.t_sim)
+
+    def _pump(self, until: float) -> None:
+        while True:
+            remaining = until - now()
+            name, values, t = self.poll(remaining if remaining > 0 else 0.0)
+            if name is not None:
+                self.handle(name, values, t)
+            elif remaining <= 0:
+                return
+
+    # -- run -----------------------------------------------------------------------
+    def run(self) -> int:
+        self.rec.event("start", role=self.role, mode=self.mode, ts=self.ts, substeps=self.substeps,
+                       nonce=f"{self.nonce:08x}")
+        self.heartbeat(now(), force=True)
+        try:
+            if self.mode == "lockstep":
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        except BusDown as exc:
+            self.fault_reason = "bus_error"
+            self.set_state("fault", reason="bus_error", why=str(exc))
+            self.u_applied[:] = 0.0
+        return self.finish()
+
+    def finish(self) -> int:
+        self.u_applied[:] = 0.0
+        if self.state != "fault":
+            self.set_state("stopping", signal=self.stop_requested)
+            self.heartbeat(now(), force=True)
+        summary = self.base_summary()
+        summary.update({"steps": self.steps_done, "t_sim": self.t_sim, "commands": self.commands,
+                        "latches": self.latches, "latched": self.latched,
+                        "final_state": [float(v) for v in self.x]})
+        self.rec.write_summary(summary)
+        self.rec.event("stop", state=self.state, steps=self.steps_done)
+        self.rec.close()
+        return EXIT_FAULT if self.state == "fault" else EXIT_OK
