@@ -89,6 +89,14 @@ class EmulatorNode(BusNode):
         self._i_sync = ix[SYNC]["cycle"]
         h = ix[HEARTBEAT_CONTROLLER]
         self._i_hb = (h["session_nonce"], h["state"], h["mode"])
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from cache) the plant kernels before the first step."""
+        x = self.x.copy()
+        rk4_period(x, self.u_applied, 0.0, self.ts, self.substeps, self.p)
+        inside_envelope(x, self.p)
+        measure(x, self.q, self.quant, self._theta, self._theta_m, self._ia)
 
     # -- drive ---------------------------------------------------------------------
     def latch(self, reason: str, detail: int = 0) -> None:

@@ -91,6 +91,18 @@ class ControllerNode(BusNode):
         self._i_hb = (h["session_nonce"], h["state"], h["mode"])
         e = ix[EMCY_EMULATOR]
         self._i_emcy = (e["reason"], e["detail"])
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from cache) every kernel the cycle calls, before the first deadline."""
+        st = initial_state()
+        controller_step_inplace(self.kind, st, self.theta, self.theta_m, self.ia, self.theta_d,
+                                self.cp, self.u, self.diag)
+        command_on_bus(self.u, self.q, self.quant, self.u_bus)
+        theta_norm(st, 0)
+        reference(0.0, 1.0, 1.0)
+        self.u[:] = 0.0
+        self.u_bus[:] = 0.0
 
     # -- frames --------------------------------------------------------------------
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
