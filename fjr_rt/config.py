@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -125,6 +126,32 @@ def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bo
 
 
 _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+# YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e-3 (no dot) as the *string* '1e-3'
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _check_duplicate_keys(node: yaml.Node, path: str = "") -> None:
+    """Reject a key repeated in one mapping and any tag the safe loader cannot construct
+    (``!!python/object`` ...), naming the full key path (before construction)."""
+    if node.tag not in _StrictLoader.yaml_constructors:
+        where = path or "top level"
+        raise ConfigError(f"{where}: unsupported YAML tag {node.tag!r} at line {node.start_mark.line + 1}")
+    if isinstance(node, yaml.MappingNode):
+        seen = set()
+        for key_node, value_node in node.value:
+            key = key_node.value if isinstance(key_node, yaml.ScalarNode) else "?"
+            key_path = f"{path}.{key}" if path else str(key)
+            if key in seen:
+                raise ConfigError(f"{key_path}: duplicate key at line {key_node.start_mark.line + 1}")
+            seen.add(key)
+            _check_duplicate_keys(value_node, key_path)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _check_duplicate_keys(item, f"{path}[{i}]")
 
 
 def read_yaml(path: str | Path) -> dict:
@@ -135,6 +162,9 @@ def read_yaml(path: str | Path) -> dict:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
     try:
+        root = yaml.compose(text, Loader=_StrictLoader)  # noqa: S506 (strict safe loader)
+        if root is not None:
+            _check_duplicate_keys(root)
         data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 (strict safe loader)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
