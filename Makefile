@@ -19,9 +19,10 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/fjr-sim --case 1 --out runs/case1
+	$(BIN)/fjr-hil --case 1 --out runs/hil-case1
 
-sim: run
+sim: $(STAMP)
+	$(BIN)/fjr-sim --case 1 --out runs/case1
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
