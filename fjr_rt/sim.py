@@ -84,6 +84,14 @@ def command_on_bus(u: np.ndarray, q: np.ndarray, quant: bool, out: np.ndarray) -
         out[j] = quantize(u[j], q[Q_VOLTAGE, 0], q[Q_VOLTAGE, 1], q[Q_VOLTAGE, 2]) if quant else u[j]
 
 
+#: Effort statistics of :func:`closed_loop_core` (its ``stats`` argument, when it has N_STATS
+#: entries): mean over the samples t_0 .. t_{steps-1} of u1^2 + u2^2 (V^2) and of
+#: |u1_k - u1_{k-1}| + |u2_k - u2_{k-1}| (V per control period, zero at k = 0), max |E| per
+#: joint over t_0 .. t_steps, and the fraction of samples with |u_j| at u_max (both joints).
+ST_MEAN_U2, ST_MEAN_DU, ST_MAX_E1, ST_MAX_E2, ST_SAT = range(5)
+N_STATS = 5
+
+
 @njit(cache=True)
 def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace):
     """Run ``steps`` control periods; fill ``trace`` (steps + 1, N_TRACE) if it has rows.
@@ -91,6 +99,13 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
     Returns (cost CF, steps completed, diverged flag). CF = (1/T) sum Ts (E1^2 + E2^2)
     over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts.
     """
+    return closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace,
+                            np.zeros(0))
+
+
+@njit(cache=True)
+def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace, stats):
+    """:func:`closed_loop_kernel`, also filling ``stats`` (ST_* layout) if it has N_STATS entries."""
     x = x0.copy()
     st = np.zeros((2, S_THETA + 9))
     theta = np.empty(2)
@@ -103,6 +118,15 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
     ts = cp[C_TS]
     record = trace.shape[0] > 0
     acc = 0.0
+    want_stats = stats.shape[0] >= N_STATS
+    s_u2 = 0.0
+    s_du = 0.0
+    s_sat = 0.0
+    max_e1 = 0.0
+    max_e2 = 0.0
+    u_prev0 = 0.0
+    u_prev1 = 0.0
+    u_sat = cp[C_UMAX] * (1.0 - 1e-12)
     diverged = False
     k = 0
     for k in range(steps + 1):
@@ -132,13 +156,30 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
                 # Theta used to compute u_k is the one before this step's update; the norm
                 # recorded here is after it (the value entering step k+1)
                 row[23 + j] = theta_norm(st, j)
+        if want_stats:
+            max_e1 = max(max_e1, abs(e1))
+            max_e2 = max(max_e2, abs(e2))
         if k == steps:
             break
         acc += ts * (e1 * e1 + e2 * e2)
+        if want_stats:
+            s_u2 += u_bus[0] * u_bus[0] + u_bus[1] * u_bus[1]
+            if k > 0:
+                s_du += abs(u_bus[0] - u_prev0) + abs(u_bus[1] - u_prev1)
+            u_prev0 = u_bus[0]
+            u_prev1 = u_bus[1]
+            s_sat += (abs(u_bus[0]) >= u_sat) + (abs(u_bus[1]) >= u_sat)
         rk4_period(x, u_bus, t, ts, substeps, p)
         if not inside_envelope(x, p):
             diverged = True
             break
+    if want_stats:
+        n = k + 1 if diverged else steps
+        stats[ST_MEAN_U2] = s_u2 / n
+        stats[ST_MEAN_DU] = s_du / n
+        stats[ST_MAX_E1] = max_e1
+        stats[ST_MAX_E2] = max_e2
+        stats[ST_SAT] = s_sat / (2.0 * n)
     total = steps * ts
     if diverged:
         return DIVERGED_COST, k + 1, True
