@@ -27,10 +27,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     def body() -> int:
+        cfg = load_config(args.config, args.gains, case=args.case)  # before numba: bad input exits fast
         from ..sim import simulate, summarize_trace, write_trace
         from ..metrics import format_summary
 
-        cfg = load_config(args.config, args.gains, case=args.case)
         out = Path(args.out or f"runs/case{args.case}")
         t0 = time.perf_counter()
         trace = simulate(cfg)
