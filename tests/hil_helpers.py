@@ -1,0 +1,358 @@
+"""Helpers for the HIL tests: the bus fixture, process start-up, run-record readers, a peer.
+
+The tests run fjr-emulator and fjr-controller for real, as subprocesses, on
+``udp_multicast`` with a unique group and port per test, or on SocketCAN ``vcan0``
+when it is usable (or when ``FJR_TEST_BUS=socketcan``). Every timeout is multiplied by
+``FJR_TIMEOUT_SCALE`` (default 1; e.g. 12 inside a slow emulated guest).
+Nothing here asserts on timing figures.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import can
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SCALE = float(os.environ.get("FJR_TIMEOUT_SCALE", "1") or 1)
+TS = 0.001  # control period of every case (controller.ts)
+NO_SEQ = (1 << 14) - 1
+
+_ports = itertools.count()
+
+
+def scaled(seconds: float) -> float:
+    return seconds * SCALE
+
+
+# -- the bus -----------------------------------------------------------------------------
+@dataclass
+class HilBus:
+    """One test's bus: command-line arguments for the processes and can.Bus kwargs."""
+
+    interface: str
+    channel: str
+    port: int | None = None
+
+    @property
+    def args(self) -> list[str]:
+        a = ["--interface", self.interface, "--channel", self.channel]
+        if self.port is not None:
+            a += ["--bus-kwargs", f"port={self.port}"]
+        return a
+
+    @property
+    def kwargs(self) -> dict[str, Any]:
+        kw: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
+        if self.port is not None:
+            kw.update(port=self.port, fd=False)
+        return kw
+
+    def open(self) -> can.BusABC:
+        return can.Bus(**self.kwargs)
+
+    @property
+    def echoes(self) -> bool:
+        return self.interface == "udp_multicast"
+
+
+def use_socketcan() -> bool:
+    want = os.environ.get("FJR_TEST_BUS", "").lower()
+    if want in ("socketcan", "vcan", "vcan0"):
+        return True
+    if want in ("udp", "udp_multicast"):
+        return False
+    from fjr_rt.runtime.busio import vcan_available
+
+    return vcan_available("vcan0")
+
+
+def new_bus() -> HilBus:
+    """SocketCAN vcan0, or udp_multicast on a group and port no other test uses."""
+    if use_socketcan():
+        return HilBus("socketcan", os.environ.get("FJR_TEST_CHANNEL", "vcan0"))
+    n = next(_ports)
+    base = 20000 + (os.getpid() * 97) % 20000
+    port = base + 2 * n
+    group = f"239.255.{1 + os.getpid() % 250}.{1 + n % 250}"
+    return HilBus("udp_multicast", group, port)
+
+
+@pytest.fixture()
+def hil_bus() -> HilBus:
+    return new_bus()
+
+
+# -- configuration overlays ---------------------------------------------------------------
+def bus_overlay(path: Path, **bus: Any) -> Path:
+    """A YAML overlay with a ``bus:`` section (RuntimeOptions)."""
+    lines = ["bus:"] + [f"  {k}: {json.dumps(v)}" for k, v in bus.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# -- processes ----------------------------------------------------------------------------
+MODULES = {"emulator": "plant_emulator.cli", "controller": "fjr_rt.cli.controller"}
+
+
+@dataclass
+class Proc:
+    role: str
+    out: Path
+    popen: subprocess.Popen
+    cmd: list[str]
+    log: Path
+    killed_at: float | None = None  # time.time() of a SIGKILL from the test
+    _status: int | None = field(default=None, repr=False)
+
+    def wait(self, timeout: float = 60.0) -> int:
+        try:
+            return self.popen.wait(timeout=scaled(timeout))
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+            raise AssertionError(f"{self.role} did not exit within {scaled(timeout):.0f} s\n"
+                                 + self.stderr()) from None
+
+    def signal(self, sig: int) -> float:
+        t = time.time()
+        self.popen.send_signal(sig)
+        if sig == signal.SIGKILL:
+            self.killed_at = t
+        return t
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def stderr(self) -> str:
+        try:
+            return self.log.read_text(errors="replace")[-4000:]
+        except OSError:
+            return ""
+
+    # run record
+    def events(self) -> list[dict]:
+        return read_events(self.out / "events.jsonl")
+
+    def event(self, kind: str, **match: Any) -> dict | None:
+        for e in self.events():
+            if e.get("event") == kind and all(e.get(k) == v for k, v in match.items()):
+                return e
+        return None
+
+    def wait_event(self, kind: str, timeout: float = 60.0, **match: Any) -> dict:
+        end = time.monotonic() + scaled(timeout)
+        while time.monotonic() < end:
+            e = self.event(kind, **match)
+            if e is not None:
+                return e
+            if not self.alive():
+                e = self.event(kind, **match)
+                if e is not None:
+                    return e
+                raise AssertionError(f"{self.role} exited ({self.popen.returncode}) before event "
+                                     f"{kind} {match}\n{self.stderr()}")
+            time.sleep(0.05)
+        raise AssertionError(f"{self.role}: no event {kind} {match} within {scaled(timeout):.0f} s\n"
+                             + self.stderr())
+
+    def summary(self) -> dict:
+        return json.loads((self.out / "summary.json").read_text())
+
+    def trace(self):
+        from fjr_rt.hil import read_trace
+
+        return read_trace(self.out / "trace.csv")
+
+    def frames(self) -> list[can.Message]:
+        return read_frames(self.out / "frames.log")
+
+    def cleanup(self) -> None:
+        if self.alive():
+            self.popen.kill()
+            self.popen.wait()
+
+
+def start(role: str, bus: HilBus, out: Path, mode: str = "lockstep", case: int = 1,
+          configs: list[Path] | tuple = (), duration: float | None = None,
+          extra: list[str] | tuple = ()) -> Proc:
+    out.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", MODULES[role], *bus.args, "--mode", mode, "--case", str(case),
+           "--out", str(out)]
+    for c in configs:
+        cmd += ["--config", str(c)]
+    if duration is not None:
+        cmd += ["--duration", str(duration)]
+    cmd += ["--no-rt", *extra]
+    env = dict(os.environ)
+    env.pop("PYTHONWARNINGS", None)
+    log = out.parent / f"{out.name}.stderr"
+    with open(log, "w") as f:
+        p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
+                             cwd=REPO, env=env)
+    return Proc(role, out, p, cmd, log)
+
+
+class Procs:
+    """Processes started by one test; all killed at the end whatever happens."""
+
+    def __init__(self) -> None:
+        self.items: list[Proc] = []
+
+    def start(self, *a: Any, **kw: Any) -> Proc:
+        p = start(*a, **kw)
+        self.items.append(p)
+        return p
+
+    def cleanup(self) -> None:
+        for p in self.items:
+            p.cleanup()
+
+
+@pytest.fixture()
+def procs():
+    ps = Procs()
+    yield ps
+    ps.cleanup()
+
+
+# -- records ------------------------------------------------------------------------------
+def read_events(path: Path) -> list[dict]:
+    out = []
+    try:
+        text = path.read_text()
+    except OSError:
+        return out
+    for line in text.splitlines(keepends=True):
+        if line.endswith("\n"):
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+    return out
+
+
+def read_frames(path: Path) -> list[can.Message]:
+    """Complete lines of a candump -L log through python-can's CanutilsLogReader."""
+    text = path.read_text()
+    complete = text[: text.rfind("\n") + 1]
+    tmp = path.with_name(path.name + ".complete")
+    tmp.write_text(complete)
+    try:
+        return list(can.CanutilsLogReader(str(tmp)))
+    finally:
+        tmp.unlink()
+
+
+_PROTO = None
+
+
+def protocol():
+    global _PROTO
+    if _PROTO is None:
+        from fjr_rt.protocol import Protocol
+
+        _PROTO = Protocol()
+    return _PROTO
+
+
+def decode(msgs: list[can.Message], name: str) -> list[tuple[float, dict]]:
+    """(timestamp, signals) of every frame of message ``name`` (cantools decode)."""
+    proto = protocol()
+    fid = proto.frame_id(name)
+    msg_db = proto.db.get_message_by_frame_id(fid)
+    return [(m.timestamp, msg_db.decode(bytes(m.data), decode_choices=False))
+            for m in msgs if m.arbitration_id == fid]
+
+
+def wait_for(pred: Callable[[], Any], timeout: float, what: str, poll: float = 0.02) -> Any:
+    end = time.monotonic() + scaled(timeout)
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(poll)
+    raise AssertionError(f"timed out after {scaled(timeout):.0f} s waiting for {what}")
+
+
+# -- a peer played by the test -------------------------------------------------------------
+class Peer:
+    """The test as one node on the bus: encodes with fjr_rt.protocol, receives checked frames."""
+
+    def __init__(self, bus: HilBus, rx_names: list[str], nonce: int = 0x1234ABCD) -> None:
+        from fjr_rt.protocol import Protocol, Receiver
+
+        self.hil_bus = bus
+        self.bus = bus.open()
+        self.proto = Protocol()
+        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=14)
+        self.nonce = nonce
+        self.hb_seq = 0
+        self._rx_ids = {self.proto.frame_id(n) for n in rx_names}
+
+    def restart(self, nonce: int) -> None:
+        """As a restarted process: new nonce, counters from 0."""
+        from fjr_rt.protocol import Protocol
+
+        self.proto = Protocol(self.proto.db)
+        self.nonce = nonce
+        self.hb_seq = 0
+
+    def send(self, name: str, **values: Any) -> None:
+        codec = self.proto.codecs[name]
+        full = {s: values.get(s, 0) for s in codec.signal_names}
+        self.bus.send(self.proto.make_message(name, full))
+
+    def heartbeat(self, name: str, state: int, mode: int) -> None:
+        self.send(name, state=state, mode=mode, session_nonce=self.nonce, hb_seq=self.hb_seq & 0xFFF)
+        self.hb_seq += 1
+
+    def recv(self, timeout: float) -> tuple[str | None, dict | None]:
+        msg = self.bus.recv(timeout)
+        if msg is None or msg.arbitration_id not in self._rx_ids:
+            return None, None
+        name, values, _ = self.rx.receive(msg)
+        return name, values
+
+    def drain(self, duration: float = 0.0) -> list[tuple[str, dict]]:
+        got = []
+        end = time.monotonic() + duration
+        while True:
+            name, values = self.recv(max(0.0, end - time.monotonic()) if duration else 0.0)
+            if name is not None:
+                got.append((name, values))
+            elif time.monotonic() >= end:
+                return got
+
+    def wait_for(self, name: str, timeout: float, pred: Callable[[dict], bool] = lambda v: True) -> dict:
+        end = time.monotonic() + scaled(timeout)
+        while time.monotonic() < end:
+            n, v = self.recv(0.05)
+            if n == name and pred(v):
+                return v
+        raise AssertionError(f"no {name} frame matching within {scaled(timeout):.0f} s")
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+def offline(case: int, duration: float):
+    """fjr-sim's trace for ``case`` with simulation.duration overridden."""
+    import dataclasses
+
+    from fjr_rt.config import load_config
+    from fjr_rt.sim import simulate
+
+    cfg = load_config(case=case)
+    cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
+    return simulate(cfg)
