@@ -27,6 +27,9 @@ sim: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+test-vcan: $(STAMP)
+	tools/vcan/test_vcan.sh
+
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 

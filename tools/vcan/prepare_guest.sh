@@ -110,19 +110,23 @@ while read -r m; do
     [ -n "$m" ] || continue
     insmod "/lib/modules/$m" || die "insmod $m failed"
 done < /modules.order
-mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 hostroot /newroot \
-    || die "mounting the host root over 9p failed"
 RUN=
+OPTS=trans=virtio,version=9p2000.L,msize=262144
 for a in $(cat /proc/cmdline); do
-    case "$a" in fjr_run=*) RUN=${a#fjr_run=};; esac
+    case "$a" in
+        fjr_run=*) RUN=${a#fjr_run=};;
+        fjr_9p=*) OPTS=$OPTS,${a#fjr_9p=};;
+    esac
 done
+echo "fjr-vcan-init: [$(cut -d" " -f1 /proc/uptime)] mount -t 9p -o $OPTS hostroot /newroot"
+mount -t 9p -o "$OPTS" hostroot /newroot || die "mounting the host root over 9p failed"
 [ -n "$RUN" ] || die "no fjr_run= on the kernel command line"
 [ -f "/newroot$RUN/guest.sh" ] || die "/newroot$RUN/guest.sh not found"
 [ -x /newroot/bin/bash ] || die "no /bin/bash in the host root"
+echo "fjr-vcan-init: [$(cut -d" " -f1 /proc/uptime)] switching root to the host file system, run $RUN"
 mount --move /proc /newroot/proc || die "move /proc"
 mount --move /sys /newroot/sys || die "move /sys"
 mount --move /dev /newroot/dev || die "move /dev"
-echo "fjr-vcan-init: [$(cut -d" " -f1 /proc/uptime)] switching root to the host file system, run $RUN"
 exec switch_root /newroot /bin/bash "$RUN/guest.sh"
 '
 
