@@ -581,7 +581,8 @@ class Study:
 
     def plan(self) -> list[tuple[str, int]]:
         done = self.done()
-        return [(a, k) for a in self.algos for k in range(self.settings.trials) if (a, k) not in done]
+        # interleaved (pso 0, ga 0, pso 1, ...): an interrupted study has both algorithms
+        return [(a, k) for k in range(self.settings.trials) for a in self.algos if (a, k) not in done]
 
     def sorted_trials(self) -> list[dict]:
         order = {a: i for i, a in enumerate(ALGORITHMS)}
