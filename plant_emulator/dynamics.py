@@ -79,11 +79,15 @@ def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx:
     cw2 = h * w1 * w1
     g1 = m2 * l2 * grav * c12 + (m1 + m2) * l1 * grav * c1
     g2 = m2 * l2 * grav * c12
-    om = p[P_TAU_OMEGA] * t
-    cos_om = math.cos(om)
-    sin_om = math.sin(om)
-    td1 = p[P_TAU_COS] * cos_om + p[P_TAU_SIN] * sin_om
-    td2 = p[P_TAU_COS + 1] * cos_om + p[P_TAU_SIN + 1] * sin_om
+    if p[P_TAU_COS] == 0.0 and p[P_TAU_COS + 1] == 0.0 and p[P_TAU_SIN] == 0.0 and p[P_TAU_SIN + 1] == 0.0:
+        td1 = 0.0  # no disturbance: skip the two trig calls (same result: 0 cos + 0 sin = 0)
+        td2 = 0.0
+    else:
+        om = p[P_TAU_OMEGA] * t
+        cos_om = math.cos(om)
+        sin_om = math.sin(om)
+        td1 = p[P_TAU_COS] * cos_om + p[P_TAU_SIN] * sin_om
+        td2 = p[P_TAU_COS + 1] * cos_om + p[P_TAU_SIN + 1] * sin_om
     # spring torques K (r theta_m - theta)
     k1 = p[P_K]
     k2 = p[P_K + 1]
