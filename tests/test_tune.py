@@ -270,21 +270,24 @@ def test_progress_tty_line_and_plain_log():
 
 
 # ---- Dask backend --------------------------------------------------------------------------
-def test_cluster_backend_gives_identical_results(tiny_run):
+def test_cluster_backend_gives_identical_results(tmp_path):
     distributed = pytest.importorskip(
         "dask.distributed",
         reason="!!! dask[distributed] NOT INSTALLED: fjr-tune --cluster (DaskBackend) is NOT "
                "TESTED here; pip install 'fjr[cluster]' to run this test !!!")
-    from fjr_rt.tuning.study import DaskObjective, Study, study_config
+    from fjr_rt.tuning.study import DaskObjective, LocalObjective, Study, study_config
 
-    ref, _ = tiny_run
     cfg, st = study_config(horizon=1.0, trials=2, seed=7, particles=5, iterations=4)
+    with LocalObjective(cfg, 1) as obj:
+        local = Study(cfg, st, tmp_path / "local", ("pso", "ga"))
+        local.load(resume=False)
+        local.run(obj)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        study = Study(cfg, st, ref.parent / "dask", ("pso", "ga"))
+        study = Study(cfg, st, tmp_path / "dask", ("pso", "ga"))
         study.load(resume=False)
         with DaskObjective(cfg, cluster.scheduler_address) as obj:
             assert obj.workers == 2
             study.run(obj)
-    got = _trials(ref.parent / "dask")
-    assert got == _trials(ref)
+    assert _trials(tmp_path / "dask") == _trials(tmp_path / "local")
+    assert len(_trials(tmp_path / "dask")) == 4
