@@ -110,6 +110,5 @@ print(f"numpy {np.__version__} numba {numba.__version__}: import {t1 - t0:.1f} s
 def test_numpy_and_numba_work(run_proc, vcan_report):
     """The HIL processes use numpy/numba from the host venv: they must run here
     (in the guest: TCG with -cpu max; the default CPU dies with SIGILL)."""
-    res = run_proc([sys.executable, "-c", NUMBA_PROBE], timeout=20,
-                   env={**os.environ, "NUMBA_CACHE_DIR": os.environ.get("NUMBA_CACHE_DIR", "/tmp/fjr-numba-cache")})
+    res = run_proc([sys.executable, "-c", NUMBA_PROBE], timeout=20)
     vcan_report(res.stdout.strip().splitlines()[-1] + f" ({WHERE})")
