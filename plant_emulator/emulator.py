@@ -115,7 +115,7 @@ class EmulatorNode(BusNode):
         self.cmd_u[0], self.cmd_u[1] = values[i1], values[i2]
         self.cmd_enable = enable
         self.cmd_seq = values[iseq]
-        self.cmd_time = t
+        self.cmd_time = min(t, self.arrival)  # the frame's arrival (kernel timestamp)
         self.cmd_fresh = True
         self.commands += 1
         if not enable:
@@ -246,7 +246,8 @@ class EmulatorNode(BusNode):
             grid.advance(now())
         self.set_state("operational")
         self.rec.event("run_started", t_wall=time.time())
-        grid = Deadlines(h, now())
+        t_start = now()
+        grid = Deadlines(h, t_start)
         step = 0
         while not self.stop_requested and self.state != "fault":
             self._pump(grid.deadline)
@@ -255,7 +256,7 @@ class EmulatorNode(BusNode):
                 break
             late = t_wake - grid.deadline
             t0 = now()
-            if not self.latched and t_wake - self.cmd_time > watchdog:
+            if not self.latched and t_wake - self.cmd_time >= watchdog:
                 self.latch("command_timeout", step)
             self._choose_voltage()
             ok = self.integrate(self.t_sim, h, substeps)
@@ -273,6 +274,11 @@ class EmulatorNode(BusNode):
                 self.stats.overruns += 1
                 self.stats.skipped += skipped
                 for _ in range(skipped):
+                    # the watchdog holds for the missed steps too, at their nominal wall time
+                    # (else a stall right after a command would keep applying it)
+                    if not self.latched and t_start + step * h - self.cmd_time >= watchdog:
+                        self.latch("command_timeout", step)
+                    self._choose_voltage()
                     if not self.integrate(self.t_sim, h, substeps):
                         break
                     step += 1
@@ -286,7 +292,7 @@ class EmulatorNode(BusNode):
             name, values, t = self.poll(remaining if remaining > 0 else 0.0)
             if name is not None:
                 self.handle(name, values, t)
-            elif remaining <= 0:
+            elif remaining <= 0 and self.rx_empty:  # drained (not just an echo or a reject)
                 return
 
     # -- run -----------------------------------------------------------------------

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import can
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
@@ -96,8 +97,7 @@ def hil_bus() -> HilBus:
 # -- configuration overlays ---------------------------------------------------------------
 def bus_overlay(path: Path, **bus: Any) -> Path:
     """A YAML overlay with a ``bus:`` section (RuntimeOptions)."""
-    lines = ["bus:"] + [f"  {k}: {json.dumps(v)}" for k, v in bus.items()]
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text("bus: " + json.dumps(bus) + "\n")  # JSON is YAML
     return path
 
 
@@ -298,6 +298,7 @@ class Peer:
         self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=14)
         self.nonce = nonce
         self.hb_seq = 0
+        self.seen: list[tuple[str, dict]] = []
         self._rx_ids = {self.proto.frame_id(n) for n in rx_names}
 
     def restart(self, nonce: int) -> None:
@@ -322,7 +323,13 @@ class Peer:
         if msg is None or msg.arbitration_id not in self._rx_ids:
             return None, None
         name, values, _ = self.rx.receive(msg)
+        if name is not None:
+            self.seen.append((name, values))
         return name, values
+
+    def received(self, name: str) -> list[dict]:
+        """Every valid frame of ``name`` received so far."""
+        return [v for n, v in self.seen if n == name]
 
     def drain(self, duration: float = 0.0) -> list[tuple[str, dict]]:
         got = []
@@ -356,3 +363,27 @@ def offline(case: int, duration: float):
     cfg = load_config(case=case)
     cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
     return simulate(cfg)
+
+
+FLUSH = 0.1  # s, the recorders' flush interval (fjr_rt.runtime.recorder.FLUSH_INTERVAL)
+SLACK = 0.5  # s, scheduling slack on a loaded machine (times FJR_TIMEOUT_SCALE)
+
+
+def check_record_after_kill(proc: Proc, t_kill: float) -> dict:
+    """After SIGKILL: every file parses up to its last complete line, and the trace and the
+    frame log reach to within the flush interval (+ slack) of the kill. Returns the gaps."""
+    assert not (proc.out / "summary.json").exists(), "a killed process writes no summary"
+    events = proc.events()
+    assert events and events[0]["event"] == "config"
+    frames = proc.frames()  # python-can CanutilsLogReader, complete lines
+    assert frames
+    cols, tr = proc.trace()
+    assert len(tr) > 0
+    wall = tr[:, cols.index("wall")]
+    assert (np.diff(wall) >= 0).all()
+    gaps = {"trace": t_kill - float(wall[-1]), "frames": t_kill - frames[-1].timestamp}
+    print(f"\n{proc.role} killed: last trace row {gaps['trace'] * 1e3:.0f} ms and last logged frame "
+          f"{gaps['frames'] * 1e3:.0f} ms before the kill (flush every {FLUSH * 1e3:.0f} ms)")
+    for what, gap in gaps.items():
+        assert gap < FLUSH + scaled(SLACK), f"{what}: {gap:.3f} s of record lost before the kill"
+    return gaps

@@ -82,6 +82,7 @@ class ControllerNode(BusNode):
         self.commands = np.full((self.steps + 1, 2), np.nan)
         self.cycles_done = 0
         self.reenable_pending = False
+        self._next_reenable = 0  # first cycle a drive re-enable may be tried again
         self._sync_time = -math.inf
         ix = self.index
         self._i_enc = (ix[FB_ENC1]["theta1"], ix[FB_ENC1]["theta_m1"], ix[FB_ENC2]["theta2"], ix[FB_ENC2]["theta_m2"])
@@ -126,7 +127,7 @@ class ControllerNode(BusNode):
             self.drive_fault = fault
             sent = self._cmd_sent_at[self.fb_echo] if self.fb_echo != NO_SEQ else math.nan
             if sent == sent:
-                self.stats.rtt.append(t - sent)
+                self.stats.rtt.append(min(t, self.arrival) - sent)  # to the frame's arrival
                 self._cmd_sent_at[self.fb_echo] = math.nan
         elif name == FB_ENC1 or name == FB_ENC2:
             a, b, c, d = self._i_enc
@@ -149,7 +150,7 @@ class ControllerNode(BusNode):
             name, values, t = self.poll(remaining if remaining > 0 else 0.0)
             if name is not None:
                 self.handle(name, values, t)
-            elif remaining <= 0:
+            elif remaining <= 0 and self.rx_empty:  # drained (not just an echo or a reject)
                 return
 
     # -- control -------------------------------------------------------------------
@@ -246,7 +247,8 @@ class ControllerNode(BusNode):
                 return False
             if t > deadline:
                 return False
-            name, values, ta = self.poll(deadline - t)
+            # at most 50 ms per receive: a SIGINT/SIGTERM is acted on promptly
+            name, values, ta = self.poll(min(deadline - t, 0.05))
             if name is not None:
                 self.handle(name, values, ta)
             self.heartbeat(now())
@@ -314,11 +316,18 @@ class ControllerNode(BusNode):
                 if self.opts.on_drive_fault == "fault":
                     self.fault("invalid_data", detail=k, why="drive reports a fault (emulator watchdog)")
                     break
-                self.reenable_pending = True  # explicit re-enable: one disabled command, then enabled
+                # explicit re-enable: one disabled command, then enabled ones; the feedback
+                # shows the fault for a round trip more, so do not disarm it again at once
+                if k >= self._next_reenable:
+                    self.reenable_pending = True
+                    self._next_reenable = k + 2 * self.opts.watchdog_periods + 10
+                    self.rec.event("drive_reenable", cycle=k)
             self.control(k, late, fb_age)
             self.heartbeat(t_wake)
             self.rec.maybe_flush()
-            skipped = grid.advance(now())
+            # cycles skipped to keep the phase (those past the last cycle are not cycles of
+            # the run: recorded + skipped = steps + 1 after a complete run)
+            skipped = min(grid.advance(now()), self.steps - k)
             if skipped:
                 self.stats.overruns += 1
                 self.stats.skipped += skipped

@@ -60,6 +60,8 @@ class BusNode:
         self._own_ids = frozenset(self._fids[n] for n in own)
         self._drop_own = echoes_own_frames(bus)
         self.own_echoes = 0
+        self.arrival = 0.0  # monotonic arrival time of the last frame poll() returned
+        self.rx_empty = True  # the last poll() found no frame at all (queue drained)
 
     # -- sending -------------------------------------------------------------------
     def send(self, name: str, **values: Any) -> bool:
@@ -103,6 +105,8 @@ class BusNode:
         """Receive at most one frame within ``timeout`` s; returns (name, values, arrival time).
 
         Only fresh valid frames give a name; everything else is counted by the receiver.
+        The time returned is when the frame was handled; ``self.arrival`` is when it
+        arrived (kernel receive timestamp), earlier when the process was not scheduled.
         A dead bus (interface down) is a bus error: recorded, then ``(None, None, t)``.
         """
         try:
@@ -112,6 +116,7 @@ class BusNode:
             self.rec.event("bus_error", direction="rx", error=str(exc))
             raise BusDown(str(exc)) from None
         t = time.monotonic()
+        self.rx_empty = msg is None
         if msg is None:
             return None, None, t
         if self._drop_own and msg.arbitration_id in self._own_ids:
@@ -119,6 +124,10 @@ class BusNode:
             return None, None, t
         if msg.timestamp is None or msg.timestamp == 0:
             msg.timestamp = time.time()
+            self.arrival = t
+        else:  # the kernel's receive time (SocketCAN, udp_multicast), on the monotonic clock
+            age = time.time() - msg.timestamp
+            self.arrival = t - age if 0.0 < age < 1.0 else t
         self.rec.frame(msg)
         name, values, _status = self.rx.receive_tuple(msg)
         return name, values, t
@@ -156,7 +165,14 @@ class BusNode:
             "frames_received": self.rx.stats(),
             "frames_logged": self.rec.frames_written,
             "timing": self.stats.summary(),
+            # what a fjr_rt.faults.FaultInjectingBus injected (None without --fault)
+            "faults": _fault_stats(self.bus),
         }
+
+
+def _fault_stats(bus: can.BusABC) -> dict | None:
+    stats = getattr(bus, "fault_stats", None)
+    return stats() if callable(stats) else stats
 
 
 def echoes_own_frames(bus: can.BusABC) -> bool:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -29,15 +30,24 @@ def _fmt(v: Any) -> str:
     return repr(float(v))
 
 
+def log_channel(channel: str) -> str:
+    """A channel name candump-log readers accept (``[A-Za-z0-9]+``, e.g. vcan0).
+
+    cantools' candump-log pattern rejects a udp_multicast group such as 239.255.1.2;
+    such channels are logged as ``udp0`` (the group is in events.jsonl)."""
+    channel = str(channel)
+    return channel if re.fullmatch(r"[A-Za-z][A-Za-z0-9]*", channel) else "udp0"
+
+
 class RunRecorder:
     def __init__(self, out_dir: str | Path, columns: Sequence[str], channel: str = "can0",
                  flush_interval: float = FLUSH_INTERVAL) -> None:
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.channel = channel
+        self.channel = log_channel(channel)
         self.columns = tuple(columns)
         self._frames = open(self.dir / "frames.log", "w", buffering=1 << 16)
-        self._frame_writer = can.CanutilsLogWriter(self._frames, channel=channel)
+        self._frame_writer = can.CanutilsLogWriter(self._frames, channel=self.channel)
         self._trace = open(self.dir / "trace.csv", "w", buffering=1 << 16)
         if self._trace.tell() == 0:
             self._trace.write(",".join(self.columns) + "\n")
@@ -52,6 +62,7 @@ class RunRecorder:
     # -- recording -----------------------------------------------------------------
     def frame(self, msg: can.Message) -> None:
         """Log one frame (sent or received); ``msg.timestamp`` must be set."""
+        msg.channel = self.channel  # udp_multicast reports its group address as the channel
         self._frame_writer.on_message_received(msg)
         self.frames_written += 1
 
