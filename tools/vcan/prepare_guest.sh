@@ -58,9 +58,8 @@ fi
 for c in qemu-system-x86_64 cpio depmod modprobe candump ip; do
     command -v "$c" >/dev/null || die "'$c' not found after installing ${PKGS[*]}"
 done
-BUSYBOX=/bin/busybox
-[ -x "$BUSYBOX" ] && file -L "$BUSYBOX" 2>/dev/null | grep -q 'statically linked' \
-    || { [ -x /usr/bin/busybox ] && BUSYBOX=/usr/bin/busybox; }
+BUSYBOX=/bin/busybox   # static: from busybox-static (the initramfs has no libc)
+[ -x "$BUSYBOX" ] || die "$BUSYBOX not found (package busybox-static)"
 
 # ---------------------------------------------------------------- kernel version
 kver_from_apt() {

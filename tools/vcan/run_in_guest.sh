@@ -188,7 +188,11 @@ fi
 if [ "$TIMED_OUT" = 1 ] || [ "$RC" != 0 ]; then
     echo "run_in_guest: FAILED (status $RC$([ "$TIMED_OUT" = 1 ] && echo ", timed out")$([ -f "$RUN/status" ] || echo ", no status file from the guest"))" >&2
     echo "run_in_guest: ---- tail of the guest console ($CONSOLE) ----" >&2
-    tail -n 40 "$CONSOLE" | tr -d '\r' >&2
+    if grep -q '^fjr-vcan-init' "$CONSOLE"; then
+        sed -n '/^fjr-vcan-init/,$p' "$CONSOLE" | tr -d '\r' | tail -n 60 >&2   # from /init on
+    else
+        tail -n 40 "$CONSOLE" | tr -d '\r' >&2   # the boot itself failed
+    fi
     echo "run_in_guest: ---- end of console; run directory kept: $RUN ----" >&2
 else
     echo "run_in_guest: guest finished in ${ELAPSED} s, status 0 (console: $CONSOLE)" >&2
