@@ -39,12 +39,12 @@ print(f"{t1 - t0:.3f} {t2 - t1:.3f} {t3 - t2:.3f}")
 """
 
 
-def best_of(fn, repeat: int) -> float:
+def best_of(fn, repeat: int, clock=time.perf_counter) -> float:
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return min(times)
 
 
@@ -84,8 +84,14 @@ def main(argv: list[str] | None = None) -> int:
     t_kernel = best_of(
         lambda: closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, hp, empty),
         args.repeat)
-    print(f"kernel    simulate() with trace     {t_sim * 1e3:8.1f} ms per 20 s run (best of {args.repeat})")
-    print(f"kernel    bare, no trace (tuner)    {t_kernel * 1e3:8.1f} ms per 20 s run (best of {args.repeat})")
+    cpu_sim = best_of(lambda: simulate(cfg), args.repeat, time.process_time)
+    cpu_kernel = best_of(
+        lambda: closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, hp, empty),
+        args.repeat, time.process_time)
+    print(f"kernel    simulate() with trace     {t_sim * 1e3:8.1f} ms per 20 s run (best of {args.repeat}), "
+          f"CPU {cpu_sim * 1e3:.1f} ms")
+    print(f"kernel    bare, no trace (tuner)    {t_kernel * 1e3:8.1f} ms per 20 s run (best of {args.repeat}), "
+          f"CPU {cpu_kernel * 1e3:.1f} ms")
 
     ref_cfg = with_duration(cfg, args.ref_duration)
     ref = reference_closed_loop(ref_cfg, method=args.ref_method, rtol=1e-9, atol=1e-12)
