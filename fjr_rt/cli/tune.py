@@ -82,6 +82,19 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _interrupt_on_signals() -> None:
+    """SIGTERM, and SIGINT even when the shell started us with it ignored (``cmd &``), stop the
+    study like Ctrl-C: the finished trials stay on disk and the reports are written."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+    if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _err(msg: str) -> int:
     print(f"fjr-tune: error: {msg}", file=sys.stderr)
     return EXIT_CONFIG
@@ -145,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{settings.pso.particles} particles x {settings.pso.iterations} iterations, "
               f"on {where}; out {out}", file=sys.stderr)
 
+        _interrupt_on_signals()
         interrupted = False
         try:
             with objective:

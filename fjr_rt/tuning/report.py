@@ -95,6 +95,12 @@ def table2_markdown(trials: Sequence[dict], *, horizon: float | None = None,
                      f"GA population {ga.get('population')} × {ga.get('generations')} generations; "
                      f"study seed {settings.get('seed')}.")
     notes.append("Paper values: Table 2 of the paper, for comparison only (not targets).")
+    if settings and settings.get("trials"):
+        short = {ALGO_LABEL[a]: v["trials"] for a, v in st.items() if v["trials"] < settings["trials"]}
+        if short:
+            notes.insert(0, "**Incomplete study**: " + ", ".join(
+                f"{a} {n} of {settings['trials']}" for a, n in short.items())
+                + " trials finished (interrupted); the same command with --resume continues it.")
     lines += [f"- {n}" for n in notes]
     lines.append("")
     lines += ["| algorithm | best trial | kp | kd | ki | diverged evaluations | wall time total [s] "
