@@ -299,6 +299,7 @@ class EmulatorNode(BusNode):
     def run(self) -> int:
         self.rec.event("start", role=self.role, mode=self.mode, ts=self.ts, substeps=self.substeps,
                        nonce=f"{self.nonce:08x}")
+        self.discard_backlog()
         self.heartbeat(now(), force=True)
         try:
             if self.mode == "lockstep":

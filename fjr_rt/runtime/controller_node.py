@@ -222,6 +222,7 @@ class ControllerNode(BusNode):
     def run(self) -> int:
         self.rec.event("start", role=self.role, mode=self.mode, steps=self.steps, ts=self.ts,
                        nonce=f"{self.nonce:08x}", controller=self.cfg.controller.kind)
+        self.discard_backlog()
         try:
             if self.mode == "lockstep":
                 self._run_lockstep()
@@ -320,7 +321,7 @@ class ControllerNode(BusNode):
                 # shows the fault for a round trip more, so do not disarm it again at once
                 if k >= self._next_reenable:
                     self.reenable_pending = True
-                    self._next_reenable = k + 2 * self.opts.watchdog_periods + 10
+                    self._next_reenable = k + 20
                     self.rec.event("drive_reenable", cycle=k)
             self.control(k, late, fb_age)
             self.heartbeat(t_wake)

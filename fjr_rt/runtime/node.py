@@ -69,7 +69,7 @@ class BusNode:
         order = self._order[name]
         data = self._encoders[name](*(values.get(s, 0) for s in order))
         msg = can.Message(arbitration_id=self._fids[name], data=data, is_extended_id=False,
-                          timestamp=time.time(), channel=self.rec.channel)
+                          timestamp=time.time(), channel=self.rec.channel, is_rx=False)
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
@@ -131,6 +131,29 @@ class BusNode:
         self.rec.frame(msg)
         name, values, _status = self.rx.receive_tuple(msg)
         return name, values, t
+
+    def discard_backlog(self) -> int:
+        """Drop what queued on the bus before the node was ready to run (it was opened, then
+        the kernels were compiled): logged, not applied. Left in place, the stale backlog
+        would be taken as current data, and the frames lost when the receive queue
+        overflowed would look like counter errors (REPEATED when a multiple of 15 of a
+        message were lost, WRONG_SEQUENCE otherwise) on the first live frames."""
+        n = 0
+        while n < 1_000_000:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError, ValueError):
+                break
+            if msg is None:
+                break
+            n += 1
+            if not (self._drop_own and msg.arbitration_id in self._own_ids):
+                if not msg.timestamp:
+                    msg.timestamp = time.time()
+                self.rec.frame(msg)
+        if n:
+            self.rec.event("rx_backlog_discarded", frames=n)
+        return n
 
     # -- signals -------------------------------------------------------------------
     def install_signal_handlers(self) -> None:
