@@ -154,7 +154,7 @@ def _zero_after_last_command(emu, t_to: float, last_seq: int | None = None) -> t
         last_seq = cmds[-1][1]["cmd_seq"]
     arrival = [ts for ts, v in cmds if v["cmd_seq"] == last_seq][0] - t0
     step_start = t - TS  # row t is the end of the step [t - Ts, t]
-    after = (step_start >= arrival + 3 * TS - 2e-4) & (t < t_to)
+    after = (step_start >= arrival + 3 * TS + 2e-4) & (t < t_to)  # 0.2 ms: clock conversions
     assert after.sum() > 0
     bad = after & ((latched != 1) | (u != 0).any(axis=1))
     assert not bad.any(), (f"u != 0 or not latched at t = {t[bad][:5]} s; command {last_seq} "
