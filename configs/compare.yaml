@@ -41,3 +41,4 @@ compare:
     # perturbed parameters; motor ones independently per joint
     parameters: [R, Kb, L, J, B, r, K, Km, m1, m2, l1, l2]
     disturbances: false    # true: also the case-3 voltage pulse and tau_d
+    lost_tracking_rad: 1.0 # a stable run with max |E| above this counts as "lost tracking"

@@ -55,6 +55,7 @@ class MonteCarloSettings:
     spread: float = 0.2
     parameters: tuple[str, ...] = MC_PARAMETERS
     disturbances: bool = False
+    lost_tracking_rad: float = 1.0  # a stable run with max |E| above this has lost the reference
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,11 @@ def parse_settings(data: Mapping) -> CompareSettings:
     pso = data.get("pso") or {}
     _keys(pso, ("particles", "iterations", "seed"), "compare.pso")
     mc = data.get("montecarlo") or {}
-    _keys(mc, ("draws", "seed", "spread", "parameters", "disturbances"), "compare.montecarlo")
+    _keys(mc, ("draws", "seed", "spread", "parameters", "disturbances", "lost_tracking_rad"),
+          "compare.montecarlo")
+    lost = mc.get("lost_tracking_rad", 1.0)
+    if isinstance(lost, bool) or not isinstance(lost, (int, float)) or not 0 < lost < math.inf:
+        raise ConfigError(f"compare.montecarlo.lost_tracking_rad: expected a number > 0, got {lost!r}")
     params = tuple(mc.get("parameters", MC_PARAMETERS))
     factor_columns(params)  # validates the names
     spread = mc.get("spread", 0.2)
@@ -157,6 +162,7 @@ def parse_settings(data: Mapping) -> CompareSettings:
             draws=_int(mc.get("draws", 100), "compare.montecarlo.draws"),
             seed=_int(mc.get("seed", 2024), "compare.montecarlo.seed", 0),
             spread=float(spread), parameters=params, disturbances=disturbances,
+            lost_tracking_rad=float(lost),
         ),
     )
 
@@ -488,19 +494,22 @@ def run_montecarlo(entries: Sequence[Entry], settings: CompareSettings, out: Pat
             "entry": entry.label, "gains_file": _rel(entry.gains), "kind": cfg.controller.kind,
             "draws": int(draws), "unstable": int(res.diverged.sum()),
             "unstable_fraction": float(res.diverged.mean()),
+            "lost_tracking": int((me > mc.lost_tracking_rad).sum()),
             "cf": _quantiles(cf), "max_error": _quantiles(me),
             "cf_all": [float(v) for v in res.cf], "max_error_all": [float(v) for v in res.max_error],
             "diverged_all": [bool(v) for v in res.diverged], "seconds": seconds,
         }
         per_entry.append(stats)
         if progress:
-            progress(f"  {entry.label:28s} unstable {stats['unstable']}/{draws}  CF median "
+            progress(f"  {entry.label:28s} unstable {stats['unstable']}/{draws}  lost tracking "
+                     f"{stats['lost_tracking']}/{draws}  CF median "
                      f"{stats['cf'].get('median', float('nan')):.5f}  max|E| median "
                      f"{stats['max_error'].get('median', float('nan')):.4f} rad  ({seconds:.1f} s)")
     result = {
         "draws": int(draws), "seed": int(seed), "spread": mc.spread,
         "parameters": list(mc.parameters), "columns": list(factor_columns(mc.parameters)),
         "disturbances": mc.disturbances, "duration": duration,
+        "lost_tracking_rad": mc.lost_tracking_rad,
         "factor_min": float(factors.min()), "factor_max": float(factors.max()),
         "entries": per_entry,
     }
@@ -524,20 +533,22 @@ def montecarlo_markdown(result: Mapping) -> str:
         f"uniform in ±{100 * result['spread']:g} % (motor parameters independently per joint), "
         f"seed {result['seed']}; {'with' if result['disturbances'] else 'without'} the case-3 disturbances.",
         "",
-        "| controller (gains) | unstable | CF median | CF p95 | CF max | max\\|E\\| median rad | "
+        "| controller (gains) | unstable (diverged) | stable, max\\|E\\| > "
+        f"{result['lost_tracking_rad']:g} rad | CF median | CF p95 | CF max | max\\|E\\| median rad | "
         "max\\|E\\| p95 rad | max\\|E\\| max rad |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for e in result["entries"]:
         cf, me = e["cf"], e["max_error"]
         g = lambda d, k: f"{d[k]:.4g}" if k in d else "–"  # noqa: E731
         lines.append(
-            f"| {e['entry']} | {e['unstable']}/{e['draws']} ({100 * e['unstable_fraction']:.0f} %) | "
+            f"| {e['entry']} | {e['unstable']}/{e['draws']} | {e['lost_tracking']}/{e['draws']} | "
             f"{g(cf, 'median')} | {g(cf, 'p95')} | {g(cf, 'max')} | {g(me, 'median')} | "
             f"{g(me, 'p95')} | {g(me, 'max')} |"
         )
     lines.append("")
-    lines.append("Statistics of CF and max|E| are over the stable draws only.")
+    lines.append("Unstable: the run left the envelope or became non-finite. Statistics of CF and "
+                 "max|E| are over the stable (not diverged) draws.")
     return "\n".join(lines)
 
 
@@ -549,8 +560,8 @@ def montecarlo_figure(samples: Mapping[str, tuple[np.ndarray, np.ndarray]], resu
     import matplotlib.pyplot as plt
 
     labels = list(samples)
-    unstable = {e["entry"]: e["unstable"] for e in result["entries"]}
-    ticks = [f"{lab}\n{unstable[lab]}/{result['draws']} unstable" for lab in labels]
+    unstable = {e["entry"]: (e["unstable"], e["lost_tracking"]) for e in result["entries"]}
+    ticks = [f"{lab}\n{unstable[lab][0]} unstable, {unstable[lab][1]} lost" for lab in labels]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for ax, k, title, unit in ((axes[0], 0, "CF", "rad²"), (axes[1], 1, "max |E| (both joints)", "rad")):
         data = [samples[lab][k] if samples[lab][k].size else np.array([np.nan]) for lab in labels]
@@ -560,6 +571,10 @@ def montecarlo_figure(samples: Mapping[str, tuple[np.ndarray, np.ndarray]], resu
                ylabel=unit)
         if k == 0:
             ax.set_yscale("log")
+        else:
+            ax.axhline(result["lost_tracking_rad"], color="tab:red", lw=0.8, ls="--",
+                       label=f"lost tracking ({result['lost_tracking_rad']:g} rad)")
+            ax.legend(fontsize=7, loc="upper right")
         ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     fig.savefig(path, dpi=80)

@@ -141,6 +141,7 @@ def test_fjr_compare_end_to_end_short(tmp_path, capsys):
     assert "cascade_pd (effort-tuned)" in md and "case 3 vs 2" in md
     mc = json.loads((out / "montecarlo.json").read_text())
     assert mc["draws"] == 3 and mc["seed"] == 3 and len(mc["entries"]) == 7
+    assert all(0 <= e["lost_tracking"] <= 3 for e in mc["entries"])
     assert 0.8 <= mc["factor_min"] and mc["factor_max"] <= 1.2
 
 
