@@ -7,11 +7,13 @@ import ctypes.util
 import gc
 import os
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 now = time.monotonic
+RTT_SAMPLES = 100_000  # round-trip samples kept for the summary (the newest)
 
 
 class Deadlines:
@@ -45,7 +47,8 @@ class CycleStats:
     capacity: int = 1 << 20
     lateness: np.ndarray = field(init=False)
     compute: np.ndarray = field(init=False)
-    rtt: list[float] = field(default_factory=list)
+    # newest round trips only: a list grew by one float per cycle (~2 MB/min at 1 kHz, soak)
+    rtt: deque[float] = field(default_factory=lambda: deque(maxlen=RTT_SAMPLES))
     n: int = 0
     overruns: int = 0  # cycles that woke after their deadline had passed by > one period
     skipped: int = 0  # whole periods skipped to keep phase
@@ -70,7 +73,7 @@ class CycleStats:
             return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
                     "max_us": float(a.max())}
 
-        rtt = np.array(self.rtt[-100000:]) * 1e6
+        rtt = np.array(self.rtt) * 1e6
         return {
             "cycles": self.n,
             "period_error": q(self.lateness),
