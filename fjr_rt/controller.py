@@ -43,6 +43,10 @@ S_IA_PREV, S_THETA_MD_PREV = 6, 7
 S_THETA = 8  # nine adaptive parameters
 N_STATE_COLS = S_THETA + N_RULES
 
+# ---- diagnostics layout, per joint row: E, e, de, theta_md, xi[9] ----------------------
+D_E, D_SMALL_E, D_SMALL_DE, D_THETA_MD, D_XI = range(5)
+N_DIAG = D_XI + N_RULES
+
 
 def initial_state() -> np.ndarray:
     """Zero controller state: Theta(0) = 0, integrator empty, no previous sample."""
@@ -104,9 +108,9 @@ def controller_step_inplace(
 ) -> None:
     """Allocation-free core of :func:`controller_step`: updates the state ``st`` in place.
 
-    diag (2, 4) receives per joint: E, e, de, theta_md.
+    diag (2, N_DIAG) receives per joint: E, e, de, theta_md, then the nine firing
+    strengths xi used this period (AFC only).
     """
-    xi = np.empty(N_RULES)
     ts = cp[C_TS]
     kb = cp[C_KB]
     umax = cp[C_UMAX]
@@ -116,6 +120,7 @@ def controller_step_inplace(
         theta_md = _outer_pid(j, theta_d[j], theta[j], cp, st)
         e, de = _inner_error(j, theta_md, theta_m[j], cp, st)
         if kind == KIND_AFC:
+            xi = diag[j, D_XI:]
             firing_strengths(e, de, cp[C_SIGMA], xi)
             u_d = 0.0
             for k in range(N_RULES):
@@ -150,10 +155,10 @@ def controller_step_inplace(
 @njit(cache=True)
 def controller_step(kind: int, state: np.ndarray, theta: np.ndarray, theta_m: np.ndarray,
                     ia: np.ndarray, theta_d: np.ndarray, cp: np.ndarray):
-    """One control period: returns (u (2,) volts, new_state, diag (2, 4)). ``state`` is not modified."""
+    """One control period: returns (u (2,) volts, new_state, diag (2, N_DIAG)). ``state`` is not modified."""
     new_state = state.copy()
     u = np.empty(2)
-    diag = np.empty((2, 4))
+    diag = np.zeros((2, N_DIAG))
     controller_step_inplace(kind, new_state, theta, theta_m, ia, theta_d, cp, u, diag)
     return u, new_state, diag
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from plant_emulator.dynamics import inside_envelope, rk4_period
+from plant_emulator.dynamics import inside_envelope, rk4_period_work
 from plant_emulator.params import N_STATES, pack_plant
 from plant_emulator.sensors import (
     Q_CURRENT, Q_THETA, Q_THETA_M, Q_VOLTAGE, quantization_table, quantize,
@@ -26,7 +26,7 @@ from .config import Config
 from .controller import (
     C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
     C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
-    controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
+    N_DIAG, controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -114,7 +114,8 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
     theta_d = np.empty(2)
     u = np.zeros(2)
     u_bus = np.zeros(2)
-    diag = np.zeros((2, 4))
+    diag = np.zeros((2, N_DIAG))
+    work = np.empty((6, N_STATES))
     ts = cp[C_TS]
     record = trace.shape[0] > 0
     acc = 0.0
@@ -169,7 +170,7 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
             u_prev0 = u_bus[0]
             u_prev1 = u_bus[1]
             s_sat += (abs(u_bus[0]) >= u_sat) + (abs(u_bus[1]) >= u_sat)
-        rk4_period(x, u_bus, t, ts, substeps, p)
+        rk4_period_work(x, u_bus, t, ts, substeps, p, work)
         if not inside_envelope(x, p):
             diverged = True
             break

@@ -111,15 +111,19 @@ def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx:
 
 
 @njit(cache=True)
-def rk4_period(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int, p: np.ndarray) -> None:
-    """Advance ``x`` in place by one control period ``ts`` (s) with ``substeps`` RK4 steps, u_cmd held."""
+def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int,
+                    p: np.ndarray, work: np.ndarray) -> None:
+    """:func:`rk4_period` with caller-owned scratch ``work`` (6, N_STATES): no allocation.
+
+    (The six scratch vectors cost ~25 % of the plant's time when allocated per period.)
+    """
     h = ts / substeps
-    k1 = np.empty(N_STATES)
-    k2 = np.empty(N_STATES)
-    k3 = np.empty(N_STATES)
-    k4 = np.empty(N_STATES)
-    xs = np.empty(N_STATES)
-    um = np.empty(2)
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    xs = work[4]
+    um = work[5, :2]
     for s in range(substeps):
         t = t0 + s * h
         # the pulse is sampled at the substep midpoint: piecewise constant per substep,
@@ -137,6 +141,12 @@ def rk4_period(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps:
         derivatives(t + h, xs, um, p, k4)
         for i in range(N_STATES):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def rk4_period(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int, p: np.ndarray) -> None:
+    """Advance ``x`` in place by one control period ``ts`` (s) with ``substeps`` RK4 steps, u_cmd held."""
+    rk4_period_work(x, u_cmd, t0, ts, substeps, p, np.empty((6, N_STATES)))
 
 
 @njit(cache=True)

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from ..config import Config
-from ..controller import CONTROLLER_KINDS, controller_step_inplace, initial_state, reference, theta_norm
+from ..controller import CONTROLLER_KINDS, N_DIAG, controller_step_inplace, initial_state, reference, theta_norm
 from ..metrics import summarize
 from ..protocol import (
     CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
@@ -65,7 +65,7 @@ class ControllerNode(BusNode):
         self.st = initial_state()
         self.u = np.zeros(2)
         self.u_bus = np.zeros(2)
-        self.diag = np.zeros((2, 4))
+        self.diag = np.zeros((2, N_DIAG))
         self.theta = np.zeros(2)
         self.theta_m = np.zeros(2)
         self.ia = np.zeros(2)
