@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: all setup run sim test test-vcan bench reliability clean
+.PHONY: all setup run sim test test-vcan bench reliability soak tune compare reproduce clean
 
 all: test
 
@@ -32,6 +32,21 @@ test-vcan: $(STAMP)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+reliability: $(STAMP)
+	$(BIN)/python scripts/reliability.py --out runs/reliability
+
+soak: $(STAMP)
+	$(BIN)/python scripts/reliability.py --soak-only --soak 600 --out runs/soak
+
+tune: $(STAMP)
+	$(BIN)/fjr-tune --algo both --trials 20 --seed 1 --out runs/tune
+
+compare: $(STAMP)
+	$(BIN)/fjr-compare --montecarlo
+
+reproduce: $(STAMP)
+	$(BIN)/python scripts/reproduce.py
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
