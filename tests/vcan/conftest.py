@@ -21,7 +21,9 @@ Fixtures for HIL tests in this directory
 ``run_proc``       ``run_proc(args, timeout=seconds_on_host, **popen_kw)`` runs a
                    subprocess with a scaled timeout, kills its process group on
                    timeout and fails the test with its output.
-``candump``        ``with candump() as cap: ...; cap.lines`` captures ``candump -L`` output.
+``candump``        ``with candump() as cap: ...; cap.lines`` captures ``candump -L`` output
+                   (``candump_module``: the same for module-scoped fixtures).
+``vcan_link``      ``vcan_link("down")``/``("up")``: ``ip link set``; vcan0 is up again after the test.
 ``vcan_report``    ``vcan_report("text")`` adds a line to the tier's terminal summary
                    (for measurements that are reported, not asserted).
 """
@@ -276,6 +278,44 @@ def candump(vcan_channel):
     yield make
     for cap in captures:
         cap.stop()
+
+
+@pytest.fixture(scope="module")
+def candump_module(vcan_channel):
+    """As ``candump``, for module-scoped fixtures (one capture shared by several tests)."""
+    captures: list[CandumpCapture] = []
+
+    def make(channel: str | None = None, extra_args=()):
+        cap = CandumpCapture(channel or vcan_channel, extra_args)
+        captures.append(cap)
+        return cap
+
+    yield make
+    for cap in captures:
+        cap.stop()
+
+
+def _ip_link_set(channel: str, state: str) -> None:
+    res = subprocess.run(["ip", "link", "set", channel, state], capture_output=True, text=True,
+                         timeout=10 * TIME_SCALE)
+    if res.returncode != 0:
+        pytest.fail(f"ip link set {channel} {state}: {res.stderr.strip()}", pytrace=False)
+
+
+@pytest.fixture
+def vcan_link(vcan_channel):
+    """``vcan_link("down")`` / ``vcan_link("up")``: ``ip link set vcan0 ...`` (root).
+    Whatever the test did, vcan0 is up again after it (checked: an error otherwise)."""
+
+    def set_state(state: str) -> None:
+        _ip_link_set(vcan_channel, state)
+
+    yield set_state
+    if vcan_problem(vcan_channel):
+        _ip_link_set(vcan_channel, "up")
+    problem = vcan_problem(vcan_channel)
+    if problem:
+        pytest.fail(f"{vcan_channel} not restored after the test: {problem}", pytrace=False)
 
 
 @pytest.fixture

@@ -56,10 +56,33 @@ CACHE=${FJR_VCAN_CACHE:-/var/cache/fjr-vcan}
 # pytest's cache there concurrently with host runs, and give its numba JIT cache
 # a directory of its own (the guest's CPU differs from the host's; persistent,
 # so the next guest run reuses the compiled code).
-export PYTEST_ADDOPTS="${PYTEST_ADDOPTS:+$PYTEST_ADDOPTS }-p no:cacheprovider"
+# Hypothesis' pytest plugin is not used here and costs seconds to import in the guest.
+export PYTEST_ADDOPTS="${PYTEST_ADDOPTS:+$PYTEST_ADDOPTS }-p no:cacheprovider -p no:hypothesispytest"
 export NUMBA_CACHE_DIR=${FJR_VCAN_NUMBA_CACHE_DIR:-$CACHE/numba-cache}
 mkdir -p "$NUMBA_CACHE_DIR"
 "$HERE/prepare_guest.sh" >/dev/null
+# Compile the HIL kernels here, for a fixed generic x86-64 CPU, into the guest's
+# cache (tools/vcan/warm_numba.py): compiling them in the guest takes minutes.
+# Skipped while the kernels' sources and numba are unchanged (numba's own index
+# still checks every source file's stamp in the guest).
+export NUMBA_CPU_NAME=${NUMBA_CPU_NAME:-generic}
+warm_stamp() {
+    {
+        echo "$NUMBA_CPU_NAME ${NUMBA_CPU_FEATURES:-}"
+        "$PY" -c 'import numba, sys; print(numba.__version__, sys.version)'
+        find "$REPO/fjr_rt" "$REPO/plant_emulator" "$HERE/warm_numba.py" -name '*.py' \
+            -printf '%p %s %T@\n' | sort
+    } | sha256sum | cut -d' ' -f1
+}
+STAMP=$(warm_stamp)
+if [ "$(cat "$NUMBA_CACHE_DIR/warm.stamp" 2>/dev/null)" != "$STAMP" ]; then
+    echo "test_vcan: compiling the kernels for the guest (NUMBA_CPU_NAME=$NUMBA_CPU_NAME)" >&2
+    if "$PY" "$HERE/warm_numba.py"; then
+        echo "$STAMP" > "$NUMBA_CACHE_DIR/warm.stamp"
+    else
+        echo "test_vcan: warning: warm_numba.py failed; the guest compiles the kernels itself" >&2
+    fi
+fi
 echo "test_vcan: guest ready after $(elapsed) s; booting" >&2
 set +e
 "$HERE/run_in_guest.sh" "$PY" -m pytest tests/vcan -q "$@"
