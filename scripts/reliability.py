@@ -43,6 +43,7 @@ from fjr_rt.hil import read_trace  # noqa: E402
 
 TS = 0.001
 TOLERANT = {"watchdog_periods": 50}  # 50 ms watchdogs instead of 3 periods (both processes)
+PATIENT = {"watchdog_periods": 200}  # rows about frame classification: ride out scheduling stalls
 _PORT = [0]
 
 
@@ -289,8 +290,9 @@ def behaviour(ctl: Side, emu: Side) -> str:
     steps = ctl.summary.get("steps")
     if st == "fault":
         e = ctl.first("state", new="fault") or {}
-        parts.append(f"ctl FAULT {ctl.summary.get('fault_reason')} at cycle {e.get('detail', '?')} "
-                     f"({n}/{steps} cycles)")
+        where = f" at cycle {e['detail']}" if ctl.summary.get("fault_reason") in ("feedback_timeout", "invalid_data") \
+            and "detail" in e else ""
+        parts.append(f"ctl FAULT {ctl.summary.get('fault_reason')}{where} ({n}/{steps} cycles)")
     elif st:
         parts.append(f"ctl ran {n}/{steps} cycles, no fault")
     else:
@@ -401,9 +403,9 @@ class Suite:
     def dup_reorder(self) -> None:
         for kind, rate in (("dup", 0.05), ("reorder", 0.05)):
             name = f"{kind}-5"
-            p, st = self.pair(name, ctl_fault=f"{kind}={rate},seed=11", ctl_bus=TOLERANT, emu_bus=TOLERANT)
+            p, st = self.pair(name, ctl_fault=f"{kind}={rate},seed=11", ctl_bus=PATIENT, emu_bus=PATIENT)
             row, ctl, emu = standard_row(name, "duplicated frames" if kind == "dup" else "reordered frames (swap with next)",
-                                         f"{rate:.0%} both directions, watchdog 50", p.out, self.clean.get("tolerant"), st)
+                                         f"{rate:.0%} both directions, watchdog 200", p.out, self.clean.get("tolerant"), st)
             f = ctl.summary.get("faults") or {}
             tx, rx = f.get("tx", {}).get({"dup": "duplicated", "reorder": "reordered"}[kind], 0), \
                 f.get("rx", {}).get({"dup": "duplicated", "reorder": "reordered"}[kind], 0)
@@ -422,13 +424,13 @@ class Suite:
 
     def corruption(self) -> None:
         target = 10_000 if self.quick else 100_000
-        extra = 3
-        duration = round(target / (3000 * extra) * 1.25 + 0.5, 1)
+        extra = 4
+        duration = round(target / (3000 * extra) * 1.6 + 0.5, 1)  # x1.6: cycles skipped under load
         name = "corrupt-rand"
         p, st = self.pair(name, duration=duration, ctl_fault=f"rx.extra={extra},bits=rand,seed=5",
-                          ctl_bus=TOLERANT, emu_bus=TOLERANT)
+                          ctl_bus=PATIENT, emu_bus=PATIENT)
         row, ctl, emu = standard_row(name, "corrupted frames mixed in (random error pattern)",
-                                     f"{extra} corrupted copies per feedback frame", p.out,
+                                     f"{extra} corrupted copies per received frame, watchdog 200", p.out,
                                      self.clean.get("tolerant"), st)
         rep = replay_corruption(p.out)
         row.figures["replay"] = rep
@@ -443,38 +445,44 @@ class Suite:
         self.add(row)
 
     def silence(self) -> None:
-        for policy in ("reenable", "fault"):
+        for policy, emu_wd in (("reenable", 10), ("fault", 30)):
             name = f"silence-{policy}"
             dur = 4.0
             p, st = self.pair(name, duration=dur, ctl_fault="silence=1.5:0.2",
                               ctl_bus={"watchdog_periods": 500, "on_drive_fault": policy},
-                              emu_bus={"watchdog_periods": 10})
+                              emu_bus={"watchdog_periods": emu_wd})
             ctl0 = Side.load(p.out / "controller")
             f = (ctl0.summary.get("faults") or {}).get("silence", {})
             onset, end = f.get("start_wall"), f.get("end_wall")
             row, ctl, emu = standard_row(name, "bus silence at the controller (both directions)",
-                                         f"200 ms (emu watchdog 10 ms, ctl 500 ms), on_drive_fault={policy}",
+                                         f"200 ms (emu watchdog {emu_wd} ms, ctl 500 ms), on_drive_fault={policy}",
                                          p.out, self.clean.get("tolerant"), st, onset=onset)
             row.verdict = check_reenable(emu, onset, end, policy, ctl)
             self.add(row)
 
     def kill_emulator(self) -> None:
-        for label, wd in (("feedback-timeout", None), ("peer-restart", 30000)):
+        for label, wd in (("feedback-timeout", 50), ("peer-restart", 120_000)):
             name = f"kill-emulator-{label}"
-            bus = None if wd is None else {"watchdog_periods": wd}
-            p = Pair(self.out / name, duration=12.0, ctl_bus=bus or TOLERANT, emu_bus=TOLERANT)
+            p = Pair(self.out / name, duration=150.0, ctl_bus={"watchdog_periods": wd}, emu_bus=TOLERANT)
             p.start("emulator")
             time.sleep(0.3)
             p.start("controller")
-            e = p.wait_event("emulator", "run_started", 90)
+            e = p.wait_event("emulator", "run_started", 120)
             time.sleep(1.0)
             onset = time.time()
             p.procs["emulator"].kill()
             p.start("emulator", "emulator2")
+            # the restarted emulator takes seconds to start here; give it time, then stop the run
+            up = p.wait_event("emulator2", "start", 120)
+            end = time.time() + 3.0
+            while time.time() < end and p.procs["controller"].poll() is None:
+                time.sleep(0.1)
+            if p.procs["controller"].poll() is None:
+                p.procs["controller"].send_signal(signal.SIGTERM)
             st = p.finish()
             row, ctl, emu = standard_row(name, "emulator killed (SIGKILL) and restarted mid-run",
-                                         f"ctl watchdog {wd or 50} periods", p.out, self.clean.get("tolerant"),
-                                         st, onset=onset if e else None)
+                                         f"ctl watchdog {wd} periods ({wd * TS:g} s)", p.out,
+                                         self.clean.get("tolerant"), st, onset=onset if e else None)
             emu2 = Side.load(p.out / "emulator2")
             e2_start = (emu2.first("start") or {}).get("t")
             fault = ctl.first("state", new="fault") or {}
@@ -483,10 +491,16 @@ class Suite:
                 w = ctl.col("wall")
                 after = int(np.sum((w > e2_start) & (w < fault.get("t", math.inf))
                                    & (ctl.col("fb_age") < 1.5 * TS)))
-            row.verdict = (f"ctl fault {ctl.summary.get('fault_reason')}; "
-                           f"{after} control cycles ran on the restarted emulator's feedback before the fault; "
-                           f"restarted emulator: {behaviour(Side(p.out), emu2).split('; ', 1)[-1]}, "
-                           f"applied {int(np.sum(np.abs(emu2.col('u1')) > 0)) if len(emu2.data) else 0} periods of non-zero volts")
+            volts = int(np.sum((np.abs(emu2.col("u1")) > 0) | (np.abs(emu2.col("u2")) > 0))) if len(emu2.data) else 0
+            row.verdict = (f"ctl {ctl.summary.get('state')} ({ctl.summary.get('fault_reason')}), "
+                           f"{1e3 * (fault['t'] - onset):.0f} ms after the kill; " if fault else
+                           f"ctl {ctl.summary.get('state')} (no fault); ")
+            row.verdict += (f"restarted emulator up {'%.1f s after the kill' % (e2_start - onset) if e2_start else 'never (run ended first)'}; "
+                            f"{after} control cycles ran on its feedback before the fault; "
+                            f"it applied non-zero volts in {volts} periods; "
+                            f"{'NEVER resumed silently' if fault and after == 0 and volts == 0 else 'CHECK'}")
+            row.figures["restart"] = {"emulator2_start": e2_start, "cycles_after": after, "volts_periods": volts,
+                                      "emulator2": emu2.summary, "up": bool(up)}
             self.add(row)
 
     def kill_controller(self) -> None:
@@ -535,11 +549,17 @@ def replay_corruption(out: Path) -> dict:
             if m.arbitration_id in ids:
                 sent.add((m.arbitration_id, bytes(m.data)))
     rx = Receiver(proto, names=list(EMULATOR_TX))
+    # the backlog queued before the controller ran is logged but discarded unclassified
+    backlog = sum(e.get("frames", 0) for e in read_events(out / "controller" / "events.jsonl")
+                  if e.get("event") == "rx_backlog_discarded")
     res = {"corrupted": 0, "crc_caught": 0, "crc_passed": 0, "caught_later": 0, "accepted_corrupted": 0,
            "later_by_class": {}, "genuine": 0}
     with can.LogReader(str(out / "controller" / "frames.log")) as r:
         for m in r:
             if m.arbitration_id not in ids:
+                continue
+            if backlog > 0:
+                backlog -= 1
                 continue
             before_crc = rx.error_counts.get("crc", 0)
             _n, _v, status = rx.receive_tuple(m)
@@ -611,17 +631,23 @@ def check_reenable(emu: Side, onset: float | None, end: float | None, policy: st
 
 
 def check_controller_kill(out: Path, emu: Side, onset: float) -> str:
+    """Simulated time from the step that applied the last command to the latch."""
     lat = emu.first("drive_latched", after=onset - 0.5, reason="command_timeout")
-    cmds = [t for t, en in _emu_commands(out / "emulator") if t <= onset + 0.5]
-    if lat is None or not cmds:
+    if lat is None or not len(emu.data):
         return "CHECK: no latch after the kill"
-    last = max(t for t in cmds if t <= lat["t"])
-    w, tsim = emu.col("wall"), emu.col("t")
-    i = int(np.searchsorted(w, last))
-    t_last = float(tsim[min(i, len(tsim) - 1)])
-    sim_ms = (lat["t_sim"] - t_last) * 1e3
-    return (f"latched {sim_ms:.1f} ms of simulated time ({(lat['t'] - last) * 1e3:.1f} ms wall) after the "
-            f"last command arrived; watchdog 3.0 ms + one step: {'OK' if sim_ms <= 4.0 + 1e-6 else 'LATE'}")
+    tsim, seq, latched = emu.col("t"), emu.col("cmd_seq"), emu.col("latched")
+    i_lat = int(np.searchsorted(tsim, lat["t_sim"] - 1e-9))
+    before = np.flatnonzero((latched[:i_lat] == 0))
+    if not before.size:
+        return "CHECK: no applied command before the latch"
+    last_seq = seq[before[-1]]
+    first = int(np.flatnonzero(seq[:i_lat] == last_seq)[0])
+    t_apply = float(tsim[first]) - TS  # the row at t covers the step [t - h, t]
+    sim_ms = (lat["t_sim"] - t_apply) * 1e3
+    cmds = [t for t, _en in _emu_commands(out / "emulator") if t <= lat["t"]]
+    wall = f", {(lat['t'] - cmds[-1]) * 1e3:.1f} ms wall after its arrival" if cmds else ""
+    return (f"0 V latched {sim_ms:.1f} ms of simulated time after the last command took effect{wall}; "
+            f"bound 3 periods + 1 step = 4 ms: {'OK' if sim_ms <= 4.0 + 1e-6 else 'LATE'}")
 
 
 # -- config matrix ---------------------------------------------------------------------
@@ -694,7 +720,9 @@ def run_soak(out: Path, seconds: float, watchdog: int = 50) -> dict:
         except subprocess.TimeoutExpired:
             load.kill()
     ctl, emu = Side.load(out / "controller"), Side.load(out / "emulator")
-    started = [s for s in samples if s[0] >= 30 and s[1] and s[2]]
+    # growth judged after start-up and after the bounded sample buffers have filled (100 s at 1 kHz)
+    settle = min(120.0, seconds / 4)
+    started = [s for s in samples if s[0] >= settle and s[1] and s[2]]
 
     def growth(i: int) -> tuple[float, float, float] | None:
         if len(started) < 3:
@@ -716,7 +744,7 @@ def run_soak(out: Path, seconds: float, watchdog: int = 50) -> dict:
         "timing_ctl": ctl.summary.get("timing"), "timing_emu": emu.summary.get("timing"),
         "frames_logged": ctl.summary.get("frames_logged"),
         "frames_log_lines": sum(1 for _ in open(out / "controller" / "frames.log")) if (out / "controller" / "frames.log").exists() else None,
-        "rss_ctl_kb": growth(1), "rss_emu_kb": growth(2), "rss_samples": samples,
+        "rss_settle_s": settle, "rss_ctl_kb": growth(1), "rss_emu_kb": growth(2), "rss_samples": samples,
         "stop_event": bool(ctl.first("stop")), "emu_latches": emu.summary.get("latches"),
         "rx_ctl": ctl.rx.get("counts"), "rx_emu": emu.rx.get("counts"),
     }
@@ -748,6 +776,34 @@ def markdown(rows: list[Row], meta: dict, soak: dict | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def merge(out: Path, sources: list[Path], soak_json: Path | None) -> None:
+    """One table from several suite runs (a later run's row replaces an earlier one of the same
+    name); the 'what the system did' and 'injected' texts are recomputed from the run records."""
+    rows: dict[str, Row] = {}
+    metas = []
+    for src in sources:
+        d = json.loads(src.read_text())
+        metas.append(d["meta"])
+        for r in d["rows"]:
+            row = Row(**r)
+            run = src.parent / row.name
+            if (run / "controller").exists():
+                ctl, emu = Side.load(run / "controller"), Side.load(run / "emulator")
+                row.did = behaviour(ctl, emu)
+                row.injected = injected(ctl, emu)[0]
+            if row.name == "kill-controller" and (run / "emulator").exists() and row.figures.get("onset"):
+                row.verdict = check_controller_kill(run, Side.load(run / "emulator"), row.figures["onset"])
+            rows[row.name] = row
+    soak = json.loads(soak_json.read_text()) if soak_json else None
+    meta = {"command": "; ".join(m["command"] for m in metas), "date": metas[-1]["date"],
+            "host": metas[-1]["host"], "cpus": metas[-1]["cpus"], "load": " / ".join(m["load"] for m in metas)}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "reliability.md").write_text(markdown(list(rows.values()), meta, soak))
+    (out / "reliability.json").write_text(json.dumps({"meta": meta, "rows": [asdict(r) for r in rows.values()],
+                                                      "soak": soak}, indent=1, default=str) + "\n")
+    print(f"wrote {out / 'reliability.md'}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs (2 s), 10^4 corrupted frames")
@@ -758,8 +814,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--soak-only", action="store_true", help="only the soak")
     ap.add_argument("--soak-watchdog", type=int, default=50, metavar="PERIODS",
                     help="bus.watchdog_periods of both processes in the soak (default 50)")
+    ap.add_argument("--merge", nargs="+", type=Path, metavar="JSON",
+                    help="only merge the reliability.json of earlier runs into --out")
+    ap.add_argument("--soak-json", type=Path, help="with --merge: a soak.json to include")
     args = ap.parse_args(argv)
     out = Path(args.out)
+    if args.merge:
+        merge(out, args.merge, args.soak_json)
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     suite = Suite(out, args.quick)
     only = set(args.only or ["clean", "loss", "dup", "corrupt", "silence", "kill", "config"])
