@@ -529,7 +529,7 @@ class Suite:
                   figures={"results": results})
         self.add(row)
 
-    def soak(self, seconds: float, watchdog: int = 50) -> dict:
+    def soak(self, seconds: float, watchdog: int = 1000) -> dict:
         return run_soak(self.out / "soak", seconds, watchdog)
 
 
@@ -695,7 +695,7 @@ def rss_kb(pid: int) -> int | None:
     return None
 
 
-def run_soak(out: Path, seconds: float, watchdog: int = 50) -> dict:
+def run_soak(out: Path, seconds: float, watchdog: int = 1000) -> dict:
     """Real-time 1 kHz for ``seconds`` with one CPU loaded; RSS of both sampled every 5 s."""
     load_cmd = (["stress-ng", "--cpu", "1", "--timeout", f"{int(seconds + 120)}s", "--quiet"]
                 if shutil.which("stress-ng") else
@@ -812,8 +812,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--soak", nargs="?", const=600.0, type=float, metavar="SECONDS",
                     help="also run the long soak (default 600 s); not in CI")
     ap.add_argument("--soak-only", action="store_true", help="only the soak")
-    ap.add_argument("--soak-watchdog", type=int, default=50, metavar="PERIODS",
-                    help="bus.watchdog_periods of both processes in the soak (default 50)")
+    ap.add_argument("--soak-watchdog", type=int, default=1000, metavar="PERIODS",
+                    help="bus.watchdog_periods of both processes in the soak (default 1000: a soak "
+                         "measures crashes, memory, overrun accounting and the log, and must ride out "
+                         "this kind of machine's >50 ms stalls)")
     ap.add_argument("--merge", nargs="+", type=Path, metavar="JSON",
                     help="only merge the reliability.json of earlier runs into --out")
     ap.add_argument("--soak-json", type=Path, help="with --merge: a soak.json to include")

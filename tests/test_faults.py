@@ -171,19 +171,20 @@ def test_extra_corrupted_copies_and_receiver_rejects(pair):
 
 def test_silence_window(pair):
     a, b = pair
-    fa = FaultInjectingBus(a, "silence=0.05:0.1")
-    fa.send(frames(1)[0])  # t0
-    time.sleep(0.07)
-    fa.send(frames(1)[0])  # inside the window: not sent
+    before = FaultInjectingBus(a, "silence=60:1")  # window far ahead: everything passes
+    before.send(frames(1)[0])
+    assert b.recv(0.5) is not None
+    fa = FaultInjectingBus(a, "silence=0:1")  # from the first frame sent, for 1 s
+    fa.send(frames(1)[0])  # t0, inside the window: not sent
     b.send(frames(1)[0])
     assert fa.recv(0.01) is None  # inside the window: discarded
-    time.sleep(0.1)
+    time.sleep(1.1)  # only a lower bound matters: any overshoot is still after the window
     fa.send(frames(1)[0])
     got = drain(b)
-    assert len(got) == 2
+    assert len(got) == 1
     st = fa.stats()
     assert st["tx"]["silenced"] == 1 and st["rx"]["silenced"] == 1
-    assert st["silence"]["end_wall"] - st["silence"]["start_wall"] == pytest.approx(0.1)
+    assert st["silence"]["end_wall"] - st["silence"]["start_wall"] == pytest.approx(1.0)
 
 
 def test_echoes_pass_untouched():
