@@ -90,6 +90,8 @@ class ControllerNode(BusNode):
         self._i_drive = (d["ia1"], d["ia2"], d["fault1"], d["fault2"], d["cmd_seq_echo"])
         h = ix[HEARTBEAT_EMULATOR]
         self._i_hb = (h["session_nonce"], h["state"], h["mode"])
+        self._hb_id = self.proto.frame_id(HEARTBEAT_EMULATOR)
+        self._hb_decode = self.proto.codecs[HEARTBEAT_EMULATOR].decode
         e = ix[EMCY_EMULATOR]
         self._i_emcy = (e["reason"], e["detail"])
         self._warm_up()
@@ -142,6 +144,17 @@ class ControllerNode(BusNode):
             ir, idt = self._i_emcy
             self.rec.event("peer_emergency", reason=EMCY_REASONS.get(values[ir], values[ir]),
                            detail=values[idt])
+
+    def on_out_of_sequence(self, msg) -> None:
+        """A restarted emulator's first heartbeat is usually out of sequence (its counters
+        start again at 0) and is rejected; its feedback resyncs one frame later. Without this
+        the controller ran up to one heartbeat period on the new emulator before noticing."""
+        if msg.arbitration_id != self._hb_id or self.peer.nonce is None:
+            return
+        err, _counter, values = self._hb_decode(msg.data)
+        i_nonce = self._i_hb[0]
+        if not err and values[i_nonce] != self.peer.nonce:
+            self.fault("peer_restarted", detail=values[i_nonce], why="new session nonce (counter out of sequence)")
 
     def pump(self, until: float) -> None:
         """Handle frames until monotonic time ``until``; at the deadline, drain what is queued."""

@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import can
 
-from ..protocol import Protocol, Receiver
+from ..protocol import FrameStatus, Protocol, Receiver
 from ..protocol.dbc_gen import NODE_STATES, RUN_MODES
 from .recorder import RunRecorder
 from .timing import CycleStats, format_timing
@@ -129,8 +129,14 @@ class BusNode:
             age = time.time() - msg.timestamp
             self.arrival = t - age if 0.0 < age < 1.0 else t
         self.rec.frame(msg)
-        name, values, _status = self.rx.receive_tuple(msg)
+        name, values, status = self.rx.receive_tuple(msg)
+        if name is None and (status is FrameStatus.WRONG_SEQUENCE or status is FrameStatus.REPEATED):
+            self.on_out_of_sequence(msg)
         return name, values, t
+
+    def on_out_of_sequence(self, msg: can.Message) -> None:
+        """A CRC-valid frame the counter check rejected (hook: a restarted peer's first
+        heartbeat is out of sequence, yet its new session nonce must not be ignored)."""
 
     def discard_backlog(self) -> int:
         """Drop what queued on the bus before the node was ready to run (it was opened, then
