@@ -31,7 +31,8 @@ def console_script():
     def find(name: str) -> str:
         path = Path(sys.executable).parent / name
         if not path.exists():
-            pytest.skip(f"console script {name} is not installed in {path.parent}")
+            pytest.fail(f"console script {name} is not installed in {path.parent}: "
+                        "install the project first (make test does)")
         return str(path)
 
     return find

@@ -39,8 +39,6 @@ def _main(cli: str):
 @pytest.mark.parametrize("cli", ["fjr-sim", "fjr-controller", "fjr-emulator"])
 @pytest.mark.parametrize("label, text, key", MATRIX, ids=[m[0] for m in MATRIX])
 def test_bad_config_one_line_naming_key_exit_2(cli, label, text, key, tmp_path, capsys):
-    if cli == "fjr-sim" and key.startswith("bus."):
-        pytest.skip("fjr-sim does not read the bus section (validated by the HIL processes)")
     path = tmp_path / f"{label}.yaml"
     path.write_text(text)
     main, extra = _main(cli)

@@ -392,16 +392,17 @@ def test_dask_backend_identical_to_serial():
     _assert_same(a, b)
 
 
-def test_dask_backend_missing_gives_clear_error():
-    try:
-        import dask.distributed  # noqa: F401
-    except ImportError:
-        from fjr_rt.tuning import DaskBackend
+def test_dask_backend_missing_gives_clear_error(monkeypatch):
+    import sys
 
-        with pytest.raises(ImportError, match="cluster"):
-            DaskBackend(rosen, "tcp://127.0.0.1:1")
-    else:
-        pytest.skip("dask is installed; the missing-dependency message is not reachable")
+    from fjr_rt.tuning import DaskBackend
+
+    # make the import fail whether or not the extra is installed
+    monkeypatch.setitem(sys.modules, "dask", None)
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(ImportError, match="cluster"):
+        DaskBackend(rosen, "tcp://127.0.0.1:1")
 
 
 # --------------------------------------------------------------------------

@@ -28,6 +28,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         cfg = load_config(args.config, args.gains, case=args.case)  # before numba: bad input exits fast
+        from ..runtime.options import runtime_options
+
+        runtime_options(cfg)  # a config shared with the HIL processes is checked whole
         from ..sim import simulate, summarize_trace, write_trace
         from ..metrics import format_summary
 
