@@ -107,12 +107,11 @@ class BusNode:
         Only fresh valid frames give a name; everything else is counted by the receiver.
         The time returned is when the frame was handled; ``self.arrival`` is when it
         arrived (kernel receive timestamp), earlier when the process was not scheduled.
-        A dead bus (interface down) is a bus error: recorded, then ``(None, None, t)``.
+        A dead bus (interface down) is a bus error: recorded, then :class:`BusDown` is raised.
         """
         try:
             msg = self.bus.recv(timeout=timeout)
         except (can.CanError, OSError, ValueError) as exc:
-            self.rx_error = str(exc)
             self.rec.event("bus_error", direction="rx", error=str(exc))
             raise BusDown(str(exc)) from None
         t = time.monotonic()
