@@ -242,7 +242,7 @@ class EmulatorNode(BusNode):
             self.heartbeat(t)
             self.publish()
             self.rec.maybe_flush()
-            self._pump(grid.deadline)
+            self.pump(grid.deadline)
             grid.advance(now())
         self.set_state("operational")
         self.rec.event("run_started", t_wall=time.time())
@@ -250,7 +250,7 @@ class EmulatorNode(BusNode):
         grid = Deadlines(h, t_start)
         step = 0
         while not self.stop_requested and self.state != "fault":
-            self._pump(grid.deadline)
+            self.pump(grid.deadline)
             t_wake = now()
             if end is not None and t_wake > end:
                 break
@@ -285,15 +285,6 @@ class EmulatorNode(BusNode):
                     self.t_sim = step * h
                     if step % per_period == 0:
                         self.record(step // per_period, self.t_sim)
-
-    def _pump(self, until: float) -> None:
-        while True:
-            remaining = until - now()
-            name, values, t = self.poll(remaining if remaining > 0 else 0.0)
-            if name is not None:
-                self.handle(name, values, t)
-            elif remaining <= 0 and self.rx_empty:  # drained (not just an echo or a reject)
-                return
 
     # -- run -----------------------------------------------------------------------
     def run(self) -> int:

@@ -156,16 +156,6 @@ class ControllerNode(BusNode):
         if not err and values[i_nonce] != self.peer.nonce:
             self.fault("peer_restarted", detail=values[i_nonce], why="new session nonce (counter out of sequence)")
 
-    def pump(self, until: float) -> None:
-        """Handle frames until monotonic time ``until``; at the deadline, drain what is queued."""
-        while True:
-            remaining = until - now()
-            name, values, t = self.poll(remaining if remaining > 0 else 0.0)
-            if name is not None:
-                self.handle(name, values, t)
-            elif remaining <= 0 and self.rx_empty:  # drained (not just an echo or a reject)
-                return
-
     # -- control -------------------------------------------------------------------
     def control(self, k: int, late: float, fb_age: float) -> None:
         """Cycle k: controller step on the newest feedback, command on the bus, trace row."""

@@ -160,6 +160,20 @@ class BusNode:
             self.rec.event("rx_backlog_discarded", frames=n)
         return n
 
+    def handle(self, name: str | None, values: tuple | None, t: float) -> None:
+        """Apply one fresh valid frame (the node's own logic)."""
+        raise NotImplementedError
+
+    def pump(self, until: float) -> None:
+        """Handle frames until monotonic time ``until``; at the deadline, drain what is queued."""
+        while True:
+            remaining = until - time.monotonic()
+            name, values, t = self.poll(remaining if remaining > 0 else 0.0)
+            if name is not None:
+                self.handle(name, values, t)
+            elif remaining <= 0 and self.rx_empty:  # drained (not just an echo or a reject)
+                return
+
     # -- signals -------------------------------------------------------------------
     def install_signal_handlers(self) -> None:
         def request_stop(signum, _frame):
