@@ -355,7 +355,7 @@ class ControllerNode(BusNode):
             err = self.errors[ok]
             cost = float(np.sum(err[:-1] ** 2) * self.ts / max(t[-1] - t[0], self.ts)) if len(t) > 1 else math.nan
             summary["metrics"] = summarize(t, err, self.commands[ok], cost, self.cfg.controller.u_max,
-                                           self.state == "fault").as_dict()
+                                           False).as_dict()  # a FAULT is reported as the state
         self.rec.write_summary(summary)
         self.rec.event("stop", state=self.state, reason=self.fault_reason, cycles=n)
         self.rec.close()
