@@ -49,16 +49,23 @@ def tracking_figure(tr: Trace, path: Path, title: str) -> Path:
     return _save(fig, path)
 
 
-def voltage_figure(tr: Trace, path: Path, title: str) -> Path:
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+def voltage_figure(tr: Trace, path: Path, title: str, zoom: tuple[float, float] = (10.0, 10.1)) -> Path:
+    """Motor voltages over the run (left) and over a short window (right) where chattering shows."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 5), sharex="col", gridspec_kw={"width_ratios": [3, 1]})
+    t = tr["t"]
+    window = (t >= zoom[0]) & (t <= zoom[1])
     for j in (1, 2):
-        ax = axes[j - 1]
-        ax.plot(tr["t"], tr[f"u{j}"], color=JOINT_COLORS[j - 1], lw=0.6)
-        ax.axhline(tr.config.controller.u_max, color="k", lw=0.6, ls=":")
-        ax.axhline(-tr.config.controller.u_max, color="k", lw=0.6, ls=":")
-        ax.set(ylabel=f"u{j} [V]")
-        ax.grid(alpha=0.3)
-    axes[1].set_xlabel("t [s]")
+        for col, mask in ((0, slice(None)), (1, window)):
+            ax = axes[j - 1, col]
+            ax.plot(t[mask], tr[f"u{j}"][mask], color=JOINT_COLORS[j - 1], lw=0.6,
+                    drawstyle="steps-post" if col else "default")
+            ax.axhline(tr.config.controller.u_max, color="k", lw=0.6, ls=":")
+            ax.axhline(-tr.config.controller.u_max, color="k", lw=0.6, ls=":")
+            ax.grid(alpha=0.3)
+        axes[j - 1, 0].set(ylabel=f"u{j} [V]")
+    axes[0, 1].set_title(f"zoom {zoom[0]:g}–{zoom[1]:g} s")
+    axes[1, 0].set_xlabel("t [s]")
+    axes[1, 1].set_xlabel("t [s]")
     fig.suptitle(title)
     return _save(fig, path)
 

@@ -52,6 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.mode == "lockstep" and not args.no_check and res.ok:
         from ..sim import simulate
 
+        import dataclasses
+
+        if args.duration:  # the offline run over the same horizon as the HIL run
+            cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=args.duration))
         tr = simulate(cfg)
         cols, c = read_trace(res.out / "controller" / "trace.csv")
         ecols, e = read_trace(res.out / "emulator" / "trace.csv")
