@@ -211,6 +211,7 @@ class EmulatorNode(BusNode):
         self.stats.add(0.0, now() - t0)
 
     def _run_lockstep(self) -> None:
+        self.stats.paced = False
         self.set_state("operational")
         end = None if self.duration is None else now() + self.duration
         while not self.stop_requested and self.state != "fault":

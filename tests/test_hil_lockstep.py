@@ -69,7 +69,7 @@ def test_fjr_hil_end_to_end(tmp_path):
     p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=scaled(300))
     assert p.returncode == 0, p.stdout + p.stderr
     out = p.stdout
-    for needle in ("max |E|", "controller", "emulator", "period error", "round trip",
+    for needle in ("max |E|", "controller", "emulator", "lock-step (no deadlines)", "compute", "round trip",
                    "frames sent", "bit for bit"):
         assert needle in out, out
     assert "lock-step vs fjr-sim over 1001 cycles" in out, out

@@ -259,6 +259,7 @@ class ControllerNode(BusNode):
         return True
 
     def _run_lockstep(self) -> None:
+        self.stats.paced = False
         start_deadline = now() + self.opts.startup_timeout
         if not self.wait_for_peer(start_deadline):
             return

@@ -50,6 +50,7 @@ class CycleStats:
     # newest round trips only: a list grew by one float per cycle (~2 MB/min at 1 kHz, soak)
     rtt: deque[float] = field(default_factory=lambda: deque(maxlen=RTT_SAMPLES))
     n: int = 0
+    paced: bool = True  # cycles run on deadlines (real-time); False in lock-step
     overruns: int = 0  # cycles that woke after their deadline had passed by > one period
     skipped: int = 0  # whole periods skipped to keep phase
 
@@ -76,7 +77,8 @@ class CycleStats:
         rtt = np.array(self.rtt) * 1e6
         return {
             "cycles": self.n,
-            "period_error": q(self.lateness),
+            # lock-step cycles have no deadline: no period error to report
+            "period_error": q(self.lateness) if self.paced else None,
             "compute": q(self.compute),
             "overruns": self.overruns,
             "skipped_periods": self.skipped,
@@ -90,8 +92,9 @@ def format_timing(name: str, s: dict) -> str:
         return "n/a" if not d or d.get(key) is None else f"{d[key]:.0f}"
 
     pe, cp, rt = s["period_error"], s["compute"], s.get("round_trip")
-    line = (f"  {name:<10} cycles {s['cycles']:>6}  period error median/p99/max "
-            f"{f(pe, 'median_us')}/{f(pe, 'p99_us')}/{f(pe, 'max_us')} us  overruns {s['overruns']}"
+    timing = (f"period error median/p99/max {f(pe, 'median_us')}/{f(pe, 'p99_us')}/{f(pe, 'max_us')} us"
+              f"  overruns {s['overruns']}" if pe else "lock-step (no deadlines)")
+    line = (f"  {name:<10} cycles {s['cycles']:>6}  {timing}"
             f"  compute median/p99 {f(cp, 'median_us')}/{f(cp, 'p99_us')} us")
     if rt:
         line += f"  round trip median/p99 {f(rt, 'median_us')}/{f(rt, 'p99_us')} us"
