@@ -40,6 +40,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from fjr_rt.hil import read_trace  # noqa: E402
+from fjr_rt.runtime.recorder import read_events  # noqa: E402
 
 TS = 0.001
 TOLERANT = {"watchdog_periods": 50}  # 50 ms watchdogs instead of 3 periods (both processes)
@@ -139,20 +140,6 @@ class Pair:
                 return None
             time.sleep(0.05)
         return None
-
-
-def read_events(path: Path) -> list[dict]:
-    try:
-        lines = path.read_text().splitlines()
-    except OSError:
-        return []
-    out = []
-    for line in lines:
-        try:
-            out.append(json.loads(line))
-        except ValueError:
-            pass
-    return out
 
 
 def read_json(path: Path) -> dict:

@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 import can
+
+from fjr_rt.runtime.recorder import read_events  # noqa: F401  (re-exported for the tests)
 import numpy as np
 import pytest
 
@@ -227,21 +229,6 @@ def procs():
 
 
 # -- records ------------------------------------------------------------------------------
-def read_events(path: Path) -> list[dict]:
-    out = []
-    try:
-        text = path.read_text()
-    except OSError:
-        return out
-    for line in text.splitlines(keepends=True):
-        if line.endswith("\n"):
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                pass
-    return out
-
-
 def read_frames(path: Path) -> list[can.Message]:
     """Complete lines of a candump -L log through python-can's CanutilsLogReader."""
     text = path.read_text()

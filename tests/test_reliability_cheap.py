@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from fjr_rt.hil import compare_with_offline, read_trace, run_hil
+from fjr_rt.runtime.recorder import read_events
 
 _PORT = [0]
 
@@ -36,7 +37,7 @@ def overlay(path: Path, **bus) -> list[str]:
 
 
 def events(d: Path) -> list[dict]:
-    return [json.loads(line) for line in (d / "events.jsonl").read_text().splitlines() if line.strip()]
+    return read_events(d / "events.jsonl")
 
 
 @pytest.fixture(scope="module")

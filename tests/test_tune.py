@@ -163,8 +163,8 @@ def test_ctrl_c_keeps_finished_trials_and_resume_completes(tmp_path, console_scr
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     kept = _trials(out)
-    if proc.returncode == 0:  # pragma: no cover - finished before the signal (very fast machine)
-        pytest.skip("the study finished before SIGINT arrived")
+    # 80 trials do not finish in the ~50 ms between the first one landing and the signal
+    assert proc.returncode != 0, "the study finished before SIGINT arrived: raise --trials"
     assert proc.returncode == 130, err
     assert "finished trial(s) kept" in err and "Traceback" not in err
     assert 1 <= len(kept) < 80

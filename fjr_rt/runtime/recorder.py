@@ -101,3 +101,19 @@ class RunRecorder:
         for f in (self._trace, self._frames, self._events):
             f.close()
         self.closed = True
+
+
+def read_events(path: str | Path) -> list[dict]:
+    """The complete, parseable lines of an ``events.jsonl`` (a killed run may end mid-line)."""
+    try:
+        text = Path(path).read_text()
+    except OSError:
+        return []
+    out = []
+    for line in text.splitlines(keepends=True):
+        if line.endswith("\n"):
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+    return out

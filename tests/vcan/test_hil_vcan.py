@@ -70,18 +70,9 @@ class Node:
                 f"output (tail) ---\n{self.stderr()[-n:]}")
 
     def events(self) -> list[dict]:
-        try:
-            text = (self.out / "events.jsonl").read_text()
-        except OSError:
-            return []
-        out = []
-        for line in text.splitlines(keepends=True):
-            if line.endswith("\n"):
-                try:
-                    out.append(json.loads(line))
-                except ValueError:
-                    pass
-        return out
+        from fjr_rt.runtime.recorder import read_events
+
+        return read_events(self.out / "events.jsonl")
 
     def event(self, kind: str, **match) -> dict | None:
         for e in self.events():
