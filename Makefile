@@ -34,10 +34,10 @@ bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 reliability: $(STAMP)
-	$(BIN)/python scripts/reliability.py --out runs/reliability
+	$(BIN)/python -m fjr_rt.reliability --out runs/reliability
 
 soak: $(STAMP)
-	$(BIN)/python scripts/reliability.py --soak-only --soak 600 --out runs/soak
+	$(BIN)/python -m fjr_rt.reliability --soak-only --soak 600 --out runs/soak
 
 tune: $(STAMP)
 	$(BIN)/fjr-tune --algo both --trials 20 --seed 1 --out runs/tune

@@ -57,7 +57,7 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
     out = Path(out or f"runs/hil-case{case}-{mode}")
     bus_args = bus_args or default_bus_args()
     common = bus_args + ["--mode", mode, "--case", str(case)] + (extra_args or [])
-    emu_cmd = [sys.executable, "-m", "plant_emulator.cli", *common, "--out", str(out / "emulator"),
+    emu_cmd = [sys.executable, "-m", "fjr_rt.cli.emulator", *common, "--out", str(out / "emulator"),
                *(emulator_args or [])]
     ctl_cmd = [sys.executable, "-m", "fjr_rt.cli.controller", *common, "--out", str(out / "controller"),
                *(["--duration", str(duration)] if duration else []), *(controller_args or [])]

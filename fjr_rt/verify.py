@@ -30,11 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant_emulator.reference import integrate_period
-from plant_emulator.sensors import quantization_table
+from plant_emulator.sensors import command_on_bus, measure, quantization_table
 
 from .config import Config, load_config
 from .controller import CONTROLLER_KINDS, initial_state, reference
-from .sim import command_on_bus, measure, n_steps, pack_controller, simulate
+from .sim import n_steps, pack_controller, simulate
 
 
 @dataclass(frozen=True)

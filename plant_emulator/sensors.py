@@ -90,3 +90,25 @@ def quantization_table() -> np.ndarray:
 
 #: Row indices into :func:`quantization_table`.
 Q_THETA, Q_THETA_M, Q_CURRENT, Q_VOLTAGE = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def measure(x: np.ndarray, q: np.ndarray, quant: bool, theta: np.ndarray, theta_m: np.ndarray,
+            ia: np.ndarray) -> None:
+    """Sensor model: the quantized joint encoder, rotor encoder and current of state x."""
+    for j in range(2):
+        if quant:
+            theta[j] = quantize(x[j], q[Q_THETA, 0], q[Q_THETA, 1], q[Q_THETA, 2])
+            theta_m[j] = quantize(x[4 + j], q[Q_THETA_M, 0], q[Q_THETA_M, 1], q[Q_THETA_M, 2])
+            ia[j] = quantize(x[8 + j], q[Q_CURRENT, 0], q[Q_CURRENT, 1], q[Q_CURRENT, 2])
+        else:
+            theta[j] = x[j]
+            theta_m[j] = x[4 + j]
+            ia[j] = x[8 + j]
+
+
+@njit(cache=True)
+def command_on_bus(u: np.ndarray, q: np.ndarray, quant: bool, out: np.ndarray) -> None:
+    """The voltage command as the drive receives it (quantized and clamped like the CAN signal)."""
+    for j in range(2):
+        out[j] = quantize(u[j], q[Q_VOLTAGE, 0], q[Q_VOLTAGE, 1], q[Q_VOLTAGE, 2]) if quant else u[j]

@@ -104,7 +104,7 @@ def bus_overlay(path: Path, **bus: Any) -> Path:
 
 
 # -- processes ----------------------------------------------------------------------------
-MODULES = {"emulator": "plant_emulator.cli", "controller": "fjr_rt.cli.controller"}
+MODULES = {"emulator": "fjr_rt.cli.emulator", "controller": "fjr_rt.cli.controller"}
 
 
 @dataclass

@@ -32,7 +32,7 @@ def _main(cli: str):
     if cli == "fjr-controller":
         from fjr_rt.cli.controller import main
         return main, BUS
-    from plant_emulator.cli import main
+    from fjr_rt.cli.emulator import main
     return main, BUS
 
 
@@ -53,7 +53,7 @@ def test_bad_config_one_line_naming_key_exit_2(cli, label, text, key, tmp_path, 
 @pytest.mark.parametrize("module, extra", [
     ("fjr_rt.cli.sim", ["--no-figures"]),
     ("fjr_rt.cli.controller", BUS),
-    ("plant_emulator.cli", BUS),
+    ("fjr_rt.cli.emulator", BUS),
 ])
 def test_exit_status_2_as_a_process(module, extra, tmp_path, subprocess_env):
     path = tmp_path / "bad.yaml"

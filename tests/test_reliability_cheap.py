@@ -1,7 +1,7 @@
 """The cheap reliability cases as tests: real fjr-controller / fjr-emulator processes on a private
 udp_multicast group and port per test, faults seeded (fjr_rt.faults). No assertion on timing:
 under load a real-time run may fail safe, and the tests accept that, but never a silent resume.
-The full table with figures: ``python scripts/reliability.py`` (docs/reliability.md)."""
+The full table with figures: ``python -m fjr_rt.reliability`` (docs/reliability.md)."""
 from __future__ import annotations
 
 import glob

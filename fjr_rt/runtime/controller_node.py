@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from plant_emulator.sensors import command_on_bus, quantization_table
+
 from ..config import Config
 from ..controller import CONTROLLER_KINDS, N_DIAG, controller_step_inplace, initial_state, reference, theta_norm
 from ..metrics import summarize
@@ -27,8 +29,7 @@ from ..protocol import (
     CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
     HEARTBEAT_EMULATOR, SYNC, EMCY_REASONS,
 )
-from ..sim import command_on_bus, n_steps, pack_controller
-from plant_emulator.sensors import quantization_table
+from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
 from .options import RuntimeOptions
 from .recorder import RunRecorder

@@ -87,7 +87,7 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
     if role == "controller":
         from .controller_node import ControllerNode as Node
     else:
-        from plant_emulator.emulator import EmulatorNode as Node
+        from .emulator_node import EmulatorNode as Node
     node = Node(bus, rec, cfg, opts, args.mode, args.duration)
     node.install_signal_handlers()
     if args.mode == "realtime" and not args.no_rt:
@@ -118,5 +118,5 @@ def _columns(role: str):
     if role == "controller":
         from .controller_node import TRACE_COLUMNS
     else:
-        from plant_emulator.emulator import TRACE_COLUMNS
+        from .emulator_node import TRACE_COLUMNS
     return TRACE_COLUMNS

@@ -21,6 +21,8 @@ from typing import Any, Iterable, Sequence
 import can
 import numpy as np
 
+from ..files import atomic_write_text
+
 FLUSH_INTERVAL = 0.1  # s
 
 
@@ -90,9 +92,7 @@ class RunRecorder:
         self._last_flush = time.monotonic()
 
     def write_summary(self, summary: dict) -> None:
-        tmp = self.dir / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, default=str) + "\n")
-        os.replace(tmp, self.dir / "summary.json")
+        atomic_write_text(self.dir / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
 
     def close(self) -> None:
         if self.closed:

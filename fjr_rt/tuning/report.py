@@ -11,6 +11,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ..files import atomic_write_text
+
 __all__ = [
     "PAPER_TABLE2", "summary_stats", "table2_markdown", "convergence_figure", "gains_figure",
     "best_trial", "best_gains_yaml", "write_reports",
@@ -212,7 +214,6 @@ def write_reports(doc: dict, out: Path) -> list[Path]:
     """Write table2.md, fig7_convergence.png, fig8_gains.png and best_gains*.yaml from a
     ``results.json`` document. ``best_gains.yaml`` is the best PSO trial (the gains the paper
     carries to cases 2–3), or the best GA trial when only the GA ran."""
-    from .study import _atomic_write_text
 
     out = Path(out)
     trials = doc["trials"]
@@ -223,20 +224,20 @@ def write_reports(doc: dict, out: Path) -> list[Path]:
     command = doc.get("command")
     paths = []
     p = out / "table2.md"
-    _atomic_write_text(p, table2_markdown(trials, horizon=horizon, command=command,
+    atomic_write_text(p, table2_markdown(trials, horizon=horizon, command=command,
                                           settings=doc.get("settings")))
     paths.append(p)
     paths.append(convergence_figure(trials, out / "fig7_convergence.png"))
     paths.append(gains_figure(trials, out / "fig8_gains.png"))
     main = best_trial(trials, "pso") or best_trial(trials, "ga")
     p = out / "best_gains.yaml"
-    _atomic_write_text(p, best_gains_yaml(main, horizon=horizon, study_seed=seed, command=command))
+    atomic_write_text(p, best_gains_yaml(main, horizon=horizon, study_seed=seed, command=command))
     paths.append(p)
     for algo in ("pso", "ga"):
         t = best_trial(trials, algo)
         if t is not None:
             p = out / f"best_gains_{algo}.yaml"
-            _atomic_write_text(p, best_gains_yaml(t, horizon=horizon, study_seed=seed,
+            atomic_write_text(p, best_gains_yaml(t, horizon=horizon, study_seed=seed,
                                                   command=command))
             paths.append(p)
     return paths

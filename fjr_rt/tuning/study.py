@@ -58,9 +58,11 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ..config import CONFIG_DIR, Config, ConfigError, load_config, read_yaml, to_mapping
+from ..files import atomic_write_text
 from .backends import DaskBackend
 from .ga import CROSSOVERS, MUTATIONS, minimize_ga
 from .pso import BOUNDARY_RULES, minimize_pso
+from .report import summary_stats
 
 __all__ = [
     "ALGORITHMS", "PSOSettings", "GASettings", "TuningSettings", "StudyError",
@@ -480,15 +482,6 @@ class DaskObjective:
 
 
 # ---- the study ----------------------------------------------------------------------------
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def run_trial(algo: str, trial: int, settings: TuningSettings, objective,
               callback: Callable | None = None) -> dict:
     """One optimizer run; returns its ``results.json`` record."""
@@ -589,7 +582,6 @@ class Study:
         return sorted(self.trials, key=lambda t: (order[t["algo"]], int(t["trial"])))
 
     def document(self) -> dict:
-        from .report import summary_stats
 
         trials = self.sorted_trials()
         return {
@@ -614,7 +606,7 @@ class Study:
         }
 
     def save(self) -> None:
-        _atomic_write_text(self.results_path, json.dumps(self.document(), indent=1) + "\n")
+        atomic_write_text(self.results_path, json.dumps(self.document(), indent=1) + "\n")
 
     # -- running --------------------------------------------------------------------------
     def run(self, objective, progress=None, command: str | None = None) -> list[dict]:

@@ -31,7 +31,7 @@ IN_GUEST = os.environ.get("FJR_VCAN_GUEST") == "1"
 WHERE = "QEMU guest" if IN_GUEST else "host"
 CASE = 1
 LOCKSTEP_DURATION = 0.5  # s of simulated time
-MODULES = {"emulator": "plant_emulator.cli", "controller": "fjr_rt.cli.controller"}
+MODULES = {"emulator": "fjr_rt.cli.emulator", "controller": "fjr_rt.cli.controller"}
 # DBC message name -> 11-bit id (fjr_rt/data/fjr.dbc)
 FRAME_IDS = {"SYNC": 0x080, "EMCY_CONTROLLER": 0x081, "EMCY_EMULATOR": 0x082, "FB_ENC1": 0x181,
              "FB_ENC2": 0x182, "FB_DRIVE": 0x183, "CMD": 0x201, "HEARTBEAT_CONTROLLER": 0x701,

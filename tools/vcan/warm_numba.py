@@ -32,7 +32,7 @@ def main() -> int:
     from fjr_rt.runtime.options import runtime_options
     from fjr_rt.runtime.recorder import RunRecorder
     from fjr_rt.sim import simulate
-    from plant_emulator.emulator import TRACE_COLUMNS as EMU_COLUMNS, EmulatorNode
+    from fjr_rt.runtime.emulator_node import TRACE_COLUMNS as EMU_COLUMNS, EmulatorNode
 
     cfg = load_config(case=1)
     opts = runtime_options(cfg)

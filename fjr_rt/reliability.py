@@ -1,7 +1,6 @@
-#!/usr/bin/env python3
 """Reliability suite: the real fjr-controller / fjr-emulator processes under injected faults.
 
-    python scripts/reliability.py [--quick] [--out DIR] [--only NAME ...] [--soak [SECONDS]]
+    python -m fjr_rt.reliability [--quick] [--out DIR] [--only NAME ...] [--soak [SECONDS]]
 
 Writes ``DIR/reliability.md`` (the table) and ``DIR/reliability.json`` (every figure), default
 ``runs/reliability``. Every run is two processes on a private ``udp_multicast`` group and port
@@ -36,11 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from .hil import read_trace
+from .runtime.recorder import read_events
 
-from fjr_rt.hil import read_trace  # noqa: E402
-from fjr_rt.runtime.recorder import read_events  # noqa: E402
+#: Working directory of the child processes (the checkout, so relative config paths resolve).
+REPO = Path(__file__).resolve().parent.parent
 
 TS = 0.001
 TOLERANT = {"watchdog_periods": 50}  # 50 ms watchdogs instead of 3 periods (both processes)
@@ -89,7 +88,7 @@ class Pair:
 
     def start(self, role: str, name: str | None = None) -> subprocess.Popen:
         name = name or role
-        mod = "fjr_rt.cli.controller" if role == "controller" else "plant_emulator.cli"
+        mod = "fjr_rt.cli.controller" if role == "controller" else "fjr_rt.cli.emulator"
         extra = self.ctl_extra if role == "controller" else self.emu_extra
         cmd = [*self.user, sys.executable, "-m", mod, *self.common, "--out", str(self.out / name), *extra]
         log = open(self.out / f"{name}.stderr", "w")
@@ -650,7 +649,7 @@ CONFIG_MATRIX = [
 ]
 CLIS = {"fjr-sim": ["-m", "fjr_rt.cli.sim", "--no-figures"],
         "fjr-controller": ["-m", "fjr_rt.cli.controller", "--interface", "virtual", "--channel", "cm"],
-        "fjr-emulator": ["-m", "plant_emulator.cli", "--interface", "virtual", "--channel", "cm"]}
+        "fjr-emulator": ["-m", "fjr_rt.cli.emulator", "--interface", "virtual", "--channel", "cm"]}
 
 
 def run_config_matrix(out: Path) -> list[dict]:
@@ -828,7 +827,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.soak or args.soak_only:
         soak = suite.soak(args.soak or 600.0, args.soak_watchdog)
         print(json.dumps({k: v for k, v in soak.items() if k != "rss_samples"}, indent=1, default=str))
-    meta = {"command": "python scripts/reliability.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+    meta = {"command": "python -m fjr_rt.reliability " + " ".join(argv if argv is not None else sys.argv[1:]),
             "date": time.strftime("%Y-%m-%d %H:%M"), "host": os.uname().nodename, "cpus": os.cpu_count(),
             "load": " ".join(f"{x:.1f}" for x in os.getloadavg()), "elapsed_s": round(time.time() - t0, 1)}
     (out / "reliability.md").write_text(markdown(suite.rows, meta, soak))

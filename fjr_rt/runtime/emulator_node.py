@@ -1,7 +1,7 @@
 """fjr-emulator's node: the plant of SYSTEM.md §1 with its drives and sensors, on the bus.
 
 The plant is :func:`plant_emulator.dynamics.rk4_period` and the sensors are
-:func:`fjr_rt.sim.measure`: the very functions of the offline simulation.
+:func:`plant_emulator.sensors.measure`: the very functions of the offline simulation.
 
 Drive: a command applies only while the drive is enabled. Without a valid command for
 ``watchdog_periods`` control periods the drive latches a fault and applies 0 V from its
@@ -22,20 +22,19 @@ import time
 
 import numpy as np
 
-from fjr_rt.config import Config
-from fjr_rt.protocol import (
+from plant_emulator.dynamics import inside_envelope, rk4_period
+from plant_emulator.params import STATE_NAMES, pack_plant
+from plant_emulator.sensors import measure, quantization_table
+
+from ..config import Config
+from ..protocol import (
     CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
     HEARTBEAT_EMULATOR, SYNC,
 )
-from fjr_rt.runtime.node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
-from fjr_rt.runtime.options import RuntimeOptions
-from fjr_rt.runtime.recorder import RunRecorder
-from fjr_rt.runtime.timing import Deadlines, now
-from fjr_rt.sim import measure
-
-from .dynamics import inside_envelope, rk4_period
-from .params import STATE_NAMES, pack_plant
-from .sensors import quantization_table
+from .node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
+from .options import RuntimeOptions
+from .recorder import RunRecorder
+from .timing import Deadlines, now
 
 SEQ_MOD = 1 << 14
 NO_SEQ = SEQ_MOD - 1

@@ -2,7 +2,7 @@
 
 import sys
 
-from fjr_rt.runtime.process import run_process
+from ..runtime.process import run_process
 
 
 def main(argv=None) -> int:
