@@ -42,6 +42,6 @@ simulation:
   duration: 20.0
   substeps: 2
   quantize: true
-  reference:
+  trajectory:
     amplitude: [1.0, 1.0]
     half_period: 20.0

@@ -36,26 +36,15 @@ from plant_emulator.params import (
 )
 
 from .config import Config, ConfigError
-from .controller import (
-    C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KD, C_KI, C_KP, C_L_NOM, C_R_NOM, C_SIGMA,
-)
+from .kinds import PARAMS
 from .sim import (
     DIVERGED_COST, N_STATS, N_TRACE, ST_MAX_E1, ST_MAX_E2, ST_MEAN_DU, ST_MEAN_U2, ST_SAT,
     closed_loop_core, kernel_args,
 )
 
-#: tunable controller parameter -> (index in the controller vector, config path)
+#: tunable controller parameter -> (index in the controller vector, config path); from fjr_rt.kinds
 PARAMETERS: dict[str, tuple[int, tuple[str, ...]]] = {
-    "kp": (C_KP, ("gains", "kp")),
-    "kd": (C_KD, ("gains", "kd")),
-    "ki": (C_KI, ("gains", "ki")),
-    "gamma1": (C_GAMMA1, ("gamma1",)),
-    "sigma": (C_SIGMA, ("sigma",)),
-    "inner_kp": (C_INNER_KP, ("inner_kp",)),
-    "inner_kd": (C_INNER_KD, ("inner_kd",)),
-    "r_nominal": (C_R_NOM, ("r_nominal",)),
-    "l_nominal": (C_L_NOM, ("l_nominal",)),
-    "fbl_alpha": (C_FBL_ALPHA, ("fbl_alpha",)),
+    p.name: (p.index, p.path) for p in PARAMS if p.tunable and p.path is not None
 }
 
 COSTS = ("cf", "effort")
@@ -110,14 +99,15 @@ def evaluate_rows(cfg: Config, cps: np.ndarray, ps: np.ndarray | None = None,
     ``cps`` (n, N_CONTROLLER_PARAMS) are the controller vectors; ``ps`` (n, N_PLANT_PARAMS)
     and ``x0s`` (n, 10) the plants and initial states (default: ``cfg``'s, for every row).
     """
-    x0, p, _cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
+    ka = kernel_args(cfg)
+    x0, p = ka.x0, ka.p
     cps = np.ascontiguousarray(np.atleast_2d(cps), dtype=np.float64)
     n = cps.shape[0]
     ps = np.tile(p, (n, 1)) if ps is None else np.ascontiguousarray(ps, dtype=np.float64)
     x0s = np.tile(x0, (n, 1)) if x0s is None else np.ascontiguousarray(x0s, dtype=np.float64)
     if ps.shape != (n, p.size) or x0s.shape != (n, N_STATES):
         raise ValueError(f"rows: cps {cps.shape}, ps {ps.shape}, x0s {x0s.shape} do not match")
-    raw = _rows_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, hp)
+    raw = _rows_kernel(x0s, ps, cps, ka.kind, ka.steps, ka.substeps, ka.q, ka.quant, ka.amp, ka.half_period)
     out = np.empty((n, len(METRICS)))
     out[:, M_CF] = raw[:, 0]
     out[:, M_DIVERGED] = raw[:, 1]
@@ -211,10 +201,8 @@ def cost_of_params(cfg: Config, names: Sequence[str], X: np.ndarray, cost: str =
 
 def sequential_metrics(cfg: Config) -> np.ndarray:
     """The metrics of :func:`evaluate_rows` for ``cfg`` alone, computed serially (no prange)."""
-    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
     stats = np.zeros(N_STATS)
-    cost, _, diverged = closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, hp,
-                                         np.zeros((0, N_TRACE)), stats)
+    cost, _, diverged = closed_loop_core(*kernel_args(cfg), np.zeros((0, N_TRACE)), stats)
     bad = diverged or not math.isfinite(cost)
     row = np.empty(len(METRICS))
     row[M_CF] = DIVERGED_COST if bad else cost

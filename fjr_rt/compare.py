@@ -25,15 +25,15 @@ import numpy as np
 import yaml
 
 from .batch import (
-    COSTS, M_CF, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, MC_PARAMETERS, PARAMETERS,
+    COSTS, M_CF, M_DIVERGED, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, M_SAT, MC_PARAMETERS, PARAMETERS,
     cost_from_metrics, cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
     params_of, sequential_metrics, weights_from, with_params,
 )
 from .config import CONFIG_DIR, Config, ConfigError, deep_merge, load_config, read_yaml
+from .kinds import KIND_NAMES, reported_parameters
 
 REPO = CONFIG_DIR.parent
 DEFAULT_CONFIG = CONFIG_DIR / "compare.yaml"
-CONTROLLER_KINDS = ("afc", "cascade_pd", "fbl")
 
 
 # ---- settings -------------------------------------------------------------------------
@@ -104,8 +104,8 @@ def parse_settings(data: Mapping) -> CompareSettings:
         path = f"compare.controllers.{name}"
         _keys(spec, ("kind", "bounds"), path)
         kind = spec.get("kind", name)
-        if kind not in CONTROLLER_KINDS:
-            raise ConfigError(f"{path}.kind: must be one of {', '.join(CONTROLLER_KINDS)}, got {kind!r}")
+        if kind not in KIND_NAMES:
+            raise ConfigError(f"{path}.kind: must be one of {', '.join(KIND_NAMES)}, got {kind!r}")
         bounds = {}
         for pname, b in (spec.get("bounds") or {}).items():
             if pname not in PARAMETERS:
@@ -240,8 +240,8 @@ def _metric_dict(m: np.ndarray, weights) -> dict[str, float]:
         "mean_du": float(m[M_MEAN_DU]),
         "max_e1": float(m[M_MAX_E1]),
         "max_e2": float(m[M_MAX_E2]),
-        "saturation": float(m[6]),
-        "diverged": bool(m[1] > 0),
+        "saturation": float(m[M_SAT]),
+        "diverged": bool(m[M_DIVERGED] > 0),
     }
 
 
@@ -333,7 +333,7 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
             c = cfg.controller
             row = {
                 "entry": entry.label, "gains_file": _rel(entry.gains), "case": case,
-                "kind": c.kind, "params": params_of(cfg, _param_names(c.kind)),
+                "kind": c.kind, "params": params_of(cfg, reported_parameters(c.kind)),
                 "max_abs_error": list(s.max_abs_error), "cf": s.cost,
                 "effort_cost": float(effort_cost(m, settings.weights)[0]),
                 "max_abs_voltage": list(s.max_abs_voltage),
@@ -363,11 +363,6 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
     if figures:
         result["figures"] = [str(p) for p in comparison_figures(traces, entries, out)]
     return result
-
-
-def _param_names(kind: str) -> tuple[str, ...]:
-    extra = {"afc": ("gamma1",), "cascade_pd": ("inner_kp", "inner_kd"), "fbl": ("fbl_alpha",)}[kind]
-    return ("kp", "kd", "ki") + extra
 
 
 def _rel(p: Path) -> str:

@@ -27,6 +27,8 @@ from plant_emulator.params import (
     MOTOR_PARAMETERS, LINK_PARAMETERS,
 )
 
+from .kinds import KIND_NAMES
+
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
@@ -47,7 +49,7 @@ class Gains:
 class ControllerConfig:
     """Controller of SYSTEM.md §3 and the comparison controllers (kind)."""
 
-    kind: str = "afc"  # afc | cascade_pd | fbl
+    kind: str = "afc"  # one of fjr_rt.kinds.KIND_NAMES
     ts: float = 0.001  # control period, s
     gains: Gains = field(default_factory=Gains)
     gamma1: float = 200.0  # adaptation gain
@@ -64,8 +66,10 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True)
-class ReferenceConfig:
-    """theta_d(t) = amplitude (1 - cos(pi t / half_period)), rad."""
+class TrajectoryConfig:
+    """The desired link angles theta_d(t) = amplitude (1 - cos(pi t / half_period)), rad.
+
+    YAML section ``simulation.trajectory`` (``simulation.reference`` is read as an old name)."""
 
     amplitude: tuple[float, float] = (1.0, 1.0)
     half_period: float = 20.0  # s
@@ -76,7 +80,7 @@ class SimulationConfig:
     duration: float = 20.0  # s
     substeps: int = 2  # RK4 steps per control period
     quantize: bool = True  # sensor and command quantization (plant_emulator.sensors)
-    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
 
 
 @dataclass(frozen=True)
@@ -99,7 +103,7 @@ POSITIVE = {
 } | {(LinkParams, n) for n in LINK_PARAMETERS} | {
     (PlantParams, "u_max"), (ControllerConfig, "ts"), (ControllerConfig, "gamma1"),
     (ControllerConfig, "kb_nominal"), (ControllerConfig, "sigma"), (ControllerConfig, "u_max"),
-    (SimulationConfig, "duration"), (SimulationConfig, "substeps"), (ReferenceConfig, "half_period"),
+    (SimulationConfig, "duration"), (SimulationConfig, "substeps"), (TrajectoryConfig, "half_period"),
     (VoltagePulse, "period"), (Envelope, "theta_abs_max"), (Envelope, "theta_m_abs_max"),
     (Envelope, "current_abs_max"),
 }
@@ -107,7 +111,7 @@ NONNEGATIVE = {(MotorParams, "B"), (VoltagePulse, "delay"), (VoltagePulse, "widt
                (ControllerConfig, "derivative_cutoff_hz"), (ControllerConfig, "inner_derivative_cutoff_hz"),
                (Gains, "kp"), (Gains, "kd"), (Gains, "ki"), (ControllerConfig, "l_nominal"),
                (ControllerConfig, "r_nominal"), (ControllerConfig, "fbl_alpha")}
-CHOICES = {(ControllerConfig, "kind"): ("afc", "cascade_pd", "fbl")}
+CHOICES = {(ControllerConfig, "kind"): KIND_NAMES}
 
 
 # ---- YAML ----------------------------------------------------------------------------
@@ -305,8 +309,30 @@ def deep_merge(base: dict, overlay: Mapping) -> dict:
     return out
 
 
+#: old key -> new key, per section (read, never written)
+RENAMED_KEYS = {"simulation": {"reference": "trajectory"}}
+
+
+def _renamed(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``data`` with old key names (:data:`RENAMED_KEYS`) replaced by the new ones."""
+    out = dict(data)
+    for section, renames in RENAMED_KEYS.items():
+        sec = out.get(section)
+        if not isinstance(sec, Mapping) or not any(old in sec for old in renames):
+            continue
+        sec = dict(sec)
+        for old, new in renames.items():
+            if old in sec:
+                if new in sec:
+                    _fail(f"{section}.{old}", f"old name of {section}.{new}: give one of the two")
+                sec[new] = sec.pop(old)
+        out[section] = sec
+    return out
+
+
 def config_from_mapping(data: Mapping[str, Any]) -> Config:
     """Build a :class:`Config` from one merged mapping."""
+    data = _renamed(data)
     known = {"plant", "controller", "simulation"}
     extra = {}
     sections = {}
@@ -338,6 +364,7 @@ def load_config(*paths: str | Path | None, case: int | None = None) -> Config:
     for source in sources:
         data = read_yaml(source)
         try:
+            data = _renamed(data)
             config_from_mapping(data)  # validate each file on its own, to name it in errors
         except ConfigError as exc:
             raise ConfigError(f"{source}: {exc}") from None

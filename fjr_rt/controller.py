@@ -2,7 +2,7 @@
 
 The offline loop, the tuner and the real-time process all call :func:`controller_step`.
 It is a pure function: it takes the controller state, the measurements and the
-reference, and returns the motor voltages and the new state (the input state is
+desired trajectory, and returns the motor voltages and the new state (the input state is
 not modified).
 
 Adaptive fuzzy controller ("afc"), per joint, decentralized:
@@ -23,19 +23,13 @@ import numpy as np
 from numba import njit
 
 from .fuzzy import N_RULES, firing_strengths
-
-# ---- controller kinds ----------------------------------------------------------------
-KIND_AFC = 0
-KIND_CASCADE_PD = 1
-KIND_FBL = 2
-CONTROLLER_KINDS = {"afc": KIND_AFC, "cascade_pd": KIND_CASCADE_PD, "fbl": KIND_FBL}
-
-# ---- parameter vector layout ---------------------------------------------------------
-C_TS, C_KP, C_KD, C_KI, C_GAMMA1, C_KB, C_SIGMA, C_UMAX = range(8)
-C_ALPHA_OUTER, C_ALPHA_INNER = 8, 9  # derivative low-pass coefficients exp(-2 pi fc Ts), 0 = raw
-C_INNER_KP, C_INNER_KD = 10, 11  # cascade PD voltage loop gains, V/rad and V s/rad
-C_R_NOM, C_L_NOM, C_FBL_ALPHA = 12, 13, 14  # feedback-linearizing law (12)
-N_CONTROLLER_PARAMS = 16
+# the kinds and the parameter vector layout are defined once, in fjr_rt.kinds (re-exported here:
+# the kernels read them as compile-time globals)
+from .kinds import (  # noqa: F401
+    C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
+    C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, KIND_AFC, KIND_CASCADE_PD,
+    KIND_FBL, N_CONTROLLER_PARAMS,
+)
 
 # ---- state layout, per joint row -----------------------------------------------------
 S_E_PREV, S_SMALL_E_PREV, S_INTEGRAL, S_DE_FILT, S_SMALL_DE_FILT, S_STARTED = range(6)
@@ -146,10 +140,10 @@ def controller_step_inplace(
         st[j, S_THETA_MD_PREV] = theta_md
         st[j, S_STARTED] = 1.0
         u_out[j] = u
-        diag[j, 0] = theta_d[j] - theta[j]
-        diag[j, 1] = e
-        diag[j, 2] = de
-        diag[j, 3] = theta_md
+        diag[j, D_E] = theta_d[j] - theta[j]
+        diag[j, D_SMALL_E] = e
+        diag[j, D_SMALL_DE] = de
+        diag[j, D_THETA_MD] = theta_md
 
 
 @njit(cache=True)
@@ -180,6 +174,8 @@ def lowpass_coefficient(cutoff_hz: float | None, ts: float) -> float:
 
 
 @njit(cache=True)
-def reference(t: float, amplitude: float, duration: float) -> float:
-    """Desired link angle theta_d(t) = A (1 - cos(pi t / T)), rad."""
-    return amplitude * (1.0 - math.cos(math.pi * t / duration))
+def trajectory(t: float, amplitude: float, half_period: float) -> float:
+    """The desired link angle theta_d(t) = A (1 - cos(pi t / T)), rad (config: simulation.trajectory).
+
+    Not to be confused with the stiff reference solver (:mod:`plant_emulator.reference`)."""
+    return amplitude * (1.0 - math.cos(math.pi * t / half_period))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -22,9 +23,12 @@ from plant_emulator.sensors import command_on_bus, measure, quantization_table
 
 from .config import Config
 from .controller import (
-    C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
-    C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
-    N_DIAG, controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
+    D_SMALL_DE, D_SMALL_E, D_THETA_MD, N_DIAG, N_STATE_COLS, controller_step_inplace, initial_state,
+    lowpass_coefficient, theta_norm, trajectory,
+)
+from .kinds import (
+    C_ALPHA_INNER, C_ALPHA_OUTER, C_KD, C_KI, C_KP, C_TS, C_UMAX, N_CONTROLLER_PARAMS, PARAMS,
+    kind_code,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -37,22 +41,30 @@ TRACE_COLUMNS = (
     "theta_md1", "theta_md2", "Theta_norm1", "Theta_norm2",
 )
 N_TRACE = len(TRACE_COLUMNS)
+# first column of each group (joint j at +j; the state x at T_X + i, i < N_STATES)
+T_T = TRACE_COLUMNS.index("t")
+T_THETA_D = TRACE_COLUMNS.index("theta_d1")
+T_X = TRACE_COLUMNS.index("theta1")
+T_U = TRACE_COLUMNS.index("u1")
+T_E = TRACE_COLUMNS.index("E1")
+T_SMALL_E = TRACE_COLUMNS.index("e1")
+T_DE = TRACE_COLUMNS.index("de1")
+T_THETA_MD = TRACE_COLUMNS.index("theta_md1")
+T_THETA_NORM = TRACE_COLUMNS.index("Theta_norm1")
 
 
 def pack_controller(cfg: Config) -> np.ndarray:
-    """Flatten the controller config into the kernel's float64 vector."""
+    """Flatten the controller config into the kernel's float64 vector (layout: fjr_rt.kinds.PARAMS)."""
     c = cfg.controller
     cp = np.zeros(N_CONTROLLER_PARAMS)
-    cp[C_TS] = c.ts
-    cp[C_KP], cp[C_KD], cp[C_KI] = c.gains.kp, c.gains.kd, c.gains.ki
-    cp[C_GAMMA1] = c.gamma1
-    cp[C_KB] = c.kb_nominal
-    cp[C_SIGMA] = c.sigma
-    cp[C_UMAX] = c.u_max
+    for param in PARAMS:
+        if param.path is not None:
+            value = c
+            for part in param.path:
+                value = getattr(value, part)
+            cp[param.index] = value
     cp[C_ALPHA_OUTER] = lowpass_coefficient(c.derivative_cutoff_hz, c.ts)
     cp[C_ALPHA_INNER] = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
-    cp[C_INNER_KP], cp[C_INNER_KD] = c.inner_kp, c.inner_kd
-    cp[C_R_NOM], cp[C_L_NOM], cp[C_FBL_ALPHA] = c.r_nominal, c.l_nominal, c.fbl_alpha
     return cp
 
 
@@ -83,7 +95,7 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
 def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace, stats):
     """:func:`closed_loop_kernel`, also filling ``stats`` (ST_* layout) if it has N_STATS entries."""
     x = x0.copy()
-    st = np.zeros((2, S_THETA + 9))
+    st = np.zeros((2, N_STATE_COLS))
     theta = np.empty(2)
     theta_m = np.empty(2)
     ia = np.empty(2)
@@ -108,8 +120,8 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
     k = 0
     for k in range(steps + 1):
         t = k * ts
-        theta_d[0] = reference(t, amp[0], half_period)
-        theta_d[1] = reference(t, amp[1], half_period)
+        theta_d[0] = trajectory(t, amp[0], half_period)
+        theta_d[1] = trajectory(t, amp[1], half_period)
         measure(x, q, quant, theta, theta_m, ia)
         controller_step_inplace(kind, st, theta, theta_m, ia, theta_d, cp, u, diag)
         command_on_bus(u, q, quant, u_bus)
@@ -117,22 +129,20 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
         e2 = theta_d[1] - x[1]
         if record:
             row = trace[k]
-            row[0] = t
-            row[1] = theta_d[0]
-            row[2] = theta_d[1]
+            row[T_T] = t
             for i in range(N_STATES):
-                row[3 + i] = x[i]
-            row[13] = u_bus[0]
-            row[14] = u_bus[1]
-            row[15] = e1
-            row[16] = e2
+                row[T_X + i] = x[i]
+            row[T_E] = e1
+            row[T_E + 1] = e2
             for j in range(2):
-                row[17 + j] = diag[j, 1]
-                row[19 + j] = diag[j, 2]
-                row[21 + j] = diag[j, 3]
+                row[T_THETA_D + j] = theta_d[j]
+                row[T_U + j] = u_bus[j]
+                row[T_SMALL_E + j] = diag[j, D_SMALL_E]
+                row[T_DE + j] = diag[j, D_SMALL_DE]
+                row[T_THETA_MD + j] = diag[j, D_THETA_MD]
                 # Theta used to compute u_k is the one before this step's update; the norm
                 # recorded here is after it (the value entering step k+1)
-                row[23 + j] = theta_norm(st, j)
+                row[T_THETA_NORM + j] = theta_norm(st, j)
         if want_stats:
             max_e1 = max(max_e1, abs(e1))
             max_e2 = max(max_e2, abs(e2))
@@ -197,31 +207,46 @@ class Trace:
         return np.stack([self[f"{stem}1"], self[f"{stem}2"]], axis=1)
 
 
-def kernel_args(cfg: Config):
-    """The positional arguments the kernels take after the controller params."""
+class KernelArgs(NamedTuple):
+    """The closed-loop kernels' common arguments, in their positional order
+    (``closed_loop_kernel(*kernel_args(cfg), trace)``)."""
+
+    x0: np.ndarray  # (N_STATES,) initial plant state
+    p: np.ndarray  # packed plant parameters (plant_emulator.params.pack_plant)
+    cp: np.ndarray  # packed controller parameters (pack_controller)
+    kind: int  # controller kind code (fjr_rt.kinds)
+    steps: int  # control periods
+    substeps: int  # RK4 steps per control period
+    q: np.ndarray  # quantization table (plant_emulator.sensors.quantization_table)
+    quant: bool  # quantize sensors and commands
+    amp: np.ndarray  # (2,) trajectory amplitudes, rad
+    half_period: float  # trajectory half period, s
+
+
+def kernel_args(cfg: Config) -> KernelArgs:
+    """The arguments the closed-loop kernels take, from ``cfg``."""
     sim = cfg.simulation
-    return (
+    return KernelArgs(
         cfg.plant.x0(), pack_plant(cfg.plant), pack_controller(cfg),
-        CONTROLLER_KINDS[cfg.controller.kind], n_steps(cfg), sim.substeps,
-        quantization_table(), sim.quantize, np.array(sim.reference.amplitude, dtype=float),
-        sim.reference.half_period,
+        kind_code(cfg.controller.kind), n_steps(cfg), sim.substeps,
+        quantization_table(), sim.quantize, np.array(sim.trajectory.amplitude, dtype=float),
+        sim.trajectory.half_period,
     )
 
 
 def simulate(cfg: Config) -> Trace:
     """Run the closed loop of ``cfg`` and return the recorded trace."""
-    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
-    trace = np.full((steps + 1, N_TRACE), np.nan)
-    cost, done, diverged = closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, hp, trace)
+    ka = kernel_args(cfg)
+    trace = np.full((ka.steps + 1, N_TRACE), np.nan)
+    cost, done, diverged = closed_loop_kernel(*ka, trace)
     rows = done + 1 if not diverged else done
     return Trace(trace[:rows], float(cost), bool(diverged), cfg)
 
 
 def cost_of_gains(cfg: Config, gains: np.ndarray) -> np.ndarray:
     """CF for each (kp, kd, ki) row of ``gains`` (n, 3), all cores; diverged runs cost DIVERGED_COST."""
-    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
     g = np.ascontiguousarray(np.atleast_2d(gains), dtype=np.float64)
-    return cost_batch_kernel(g, x0, p, cp, kind, steps, substeps, q, quant, amp, hp)
+    return cost_batch_kernel(g, *kernel_args(cfg))
 
 
 def initial_controller_state() -> np.ndarray:

@@ -33,7 +33,8 @@ from plant_emulator.reference import integrate_period
 from plant_emulator.sensors import command_on_bus, measure, quantization_table
 
 from .config import Config, load_config
-from .controller import CONTROLLER_KINDS, initial_state, reference
+from .controller import initial_state, trajectory
+from .kinds import kind_code
 from .sim import n_steps, pack_controller, simulate
 
 
@@ -71,13 +72,13 @@ def reference_closed_loop(cfg: Config, method: str = "LSODA", rtol: float = 1e-9
     start = time.perf_counter()
     plant = cfg.plant
     cp = pack_controller(cfg)
-    kind = CONTROLLER_KINDS[cfg.controller.kind]
+    kind = kind_code(cfg.controller.kind)
     ts = cfg.controller.ts
     steps = n_steps(cfg)
     q = quantization_table()
     quant = cfg.simulation.quantize
-    amp = np.array(cfg.simulation.reference.amplitude, dtype=float)
-    hp = cfg.simulation.reference.half_period
+    amp = np.array(cfg.simulation.trajectory.amplitude, dtype=float)
+    hp = cfg.simulation.trajectory.half_period
     x = plant.x0().astype(float).copy()
     st = initial_state()
     theta, theta_m, ia = np.empty(2), np.empty(2), np.empty(2)
@@ -89,8 +90,8 @@ def reference_closed_loop(cfg: Config, method: str = "LSODA", rtol: float = 1e-9
     acc = 0.0
     for k in range(steps + 1):
         t = k * ts
-        theta_d[0] = reference(t, amp[0], hp)
-        theta_d[1] = reference(t, amp[1], hp)
+        theta_d[0] = trajectory(t, amp[0], hp)
+        theta_d[1] = trajectory(t, amp[1], hp)
         measure(x, q, quant, theta, theta_m, ia)
         u, st, _ = controller_step(kind, st, theta, theta_m, ia, theta_d, cp)
         command_on_bus(u, q, quant, u_bus)

@@ -21,15 +21,15 @@ from pathlib import Path
 from typing import Any, Callable
 
 import can
-
-from fjr_rt.runtime.recorder import read_events  # noqa: F401  (re-exported for the tests)
 import numpy as np
 import pytest
+
+from fjr_rt.protocol import HB_SEQ_MOD, NO_SEQ  # noqa: F401  (from the DBC definition; NO_SEQ for the tests)
+from fjr_rt.runtime.recorder import read_events  # noqa: F401  (re-exported for the tests)
 
 REPO = Path(__file__).resolve().parent.parent
 SCALE = float(os.environ.get("FJR_TIMEOUT_SCALE", "1") or 1)
 TS = 0.001  # control period of every case (controller.ts)
-NO_SEQ = (1 << 14) - 1
 
 _ports = itertools.count()
 
@@ -302,7 +302,7 @@ class Peer:
         self.bus.send(self.proto.make_message(name, full))
 
     def heartbeat(self, name: str, state: int, mode: int) -> None:
-        self.send(name, state=state, mode=mode, session_nonce=self.nonce, hb_seq=self.hb_seq & 0xFFF)
+        self.send(name, state=state, mode=mode, session_nonce=self.nonce, hb_seq=self.hb_seq % HB_SEQ_MOD)
         self.hb_seq += 1
 
     def recv(self, timeout: float) -> tuple[str | None, dict | None]:

@@ -28,13 +28,16 @@ from .dbc_gen import (
     FB_DRIVE,
     FB_ENC1,
     FB_ENC2,
+    HB_SEQ_MOD,
     HEARTBEAT_CONTROLLER,
     HEARTBEAT_EMULATOR,
     LOCKSTEP_SET,
+    NO_SEQ,
     NODE_IDS,
     NODE_STATES,
     REALTIME_SET,
     RUN_MODES,
+    SEQ_MOD,
     SYNC,
     generate_dbc,
 )
@@ -48,7 +51,8 @@ EMULATOR_TX = (FB_ENC1, FB_ENC2, FB_DRIVE, HEARTBEAT_EMULATOR, EMCY_EMULATOR)
 __all__ = [
     "CMD", "CONTROLLER_TX", "CounterChecker", "DEFAULT_MAX_DELTA_COUNTER", "EMCY_CONTROLLER",
     "EMCY_EMULATOR", "EMCY_REASONS", "EMULATOR_TX", "FB_DRIVE", "FB_ENC1", "FB_ENC2",
-    "FrameStatus", "HEARTBEAT_CONTROLLER", "HEARTBEAT_EMULATOR", "LOCKSTEP_SET", "MessageCodec",
-    "NODE_IDS", "NODE_STATES", "Protocol", "REALTIME_SET", "RUN_MODES", "Receiver", "SYNC",
+    "FrameStatus", "HB_SEQ_MOD", "HEARTBEAT_CONTROLLER", "HEARTBEAT_EMULATOR", "LOCKSTEP_SET", "MessageCodec",
+    "NO_SEQ", "NODE_IDS", "NODE_STATES", "Protocol", "REALTIME_SET", "RUN_MODES", "Receiver",
+    "SEQ_MOD", "SYNC",
     "build_codecs", "crc8", "crc8_e2e", "default_dbc_path", "generate_dbc", "load_database",
 ]

@@ -53,6 +53,16 @@ HEARTBEAT_EMULATOR = "HEARTBEAT_EMULATOR"
 CRC_SIGNAL = "crc"
 COUNTER_SIGNAL = "counter"
 
+#: Width of CMD.cmd_seq and FB_DRIVE.cmd_seq_echo: sequence numbers run modulo SEQ_MOD;
+#: NO_SEQ (the top value) is the echo before any command was applied and the cmd_seq of the
+#: safe-stop commands.
+CMD_SEQ_BITS = 14
+SEQ_MOD = 1 << CMD_SEQ_BITS
+NO_SEQ = SEQ_MOD - 1
+#: Width of the heartbeats' hb_seq (modulo HB_SEQ_MOD).
+HB_SEQ_BITS = 12
+HB_SEQ_MOD = 1 << HB_SEQ_BITS
+
 #: Data ID of a message = DATA_ID_BASE | CAN ID (unique because CAN IDs are).
 DATA_ID_BASE = 0xF000
 
@@ -176,7 +186,8 @@ def messages() -> tuple[MessageDef, ...]:
                        comment="Timing mode the node runs in."),
              SignalDef("session_nonce", 20, 32,
                        comment="Random per process start: a new value means the peer restarted."),
-             SignalDef("hb_seq", 52, 12, comment="Heartbeat sequence number (mod 4096).")),
+             SignalDef("hb_seq", 52, HB_SEQ_BITS,
+                       comment=f"Heartbeat sequence number (mod {HB_SEQ_MOD}).")),
             f"Heartbeat / boot-up of the {node.lower()} (first frame after start is state boot).",
             cycle_time_ms=100,
         )
@@ -213,7 +224,7 @@ def messages() -> tuple[MessageDef, ...]:
              _flag("enabled2", 47, "Drive 2 output stage enabled."),
              _flag("saturating2", 48, "Drive 2 voltage command saturated."),
              _flag("fault2", 49, "Drive 2 fault (voltage forced to 0, latched)."),
-             SignalDef("cmd_seq_echo", 50, 14,
+             SignalDef("cmd_seq_echo", 50, CMD_SEQ_BITS,
                        comment="cmd_seq of the last applied CMD (round trip, lock-step match).")),
             "Drive feedback (currents, status), every control period.",
             cycle_time_ms=1,
@@ -225,8 +236,8 @@ def messages() -> tuple[MessageDef, ...]:
              _quantized("u2", 28, V, "Motor 2 voltage command."),
              _flag("enable1", 44, "Enable drive 1 (0: output 0 V)."),
              _flag("enable2", 45, "Enable drive 2 (0: output 0 V)."),
-             SignalDef("cmd_seq", 46, 14,
-                       comment="Command sequence number (= cycle mod 2^14 in lock-step).")),
+             SignalDef("cmd_seq", 46, CMD_SEQ_BITS,
+                       comment=f"Command sequence number (= cycle mod 2^{CMD_SEQ_BITS} in lock-step).")),
             "Motor voltage commands, every control period.",
             cycle_time_ms=1,
         ),

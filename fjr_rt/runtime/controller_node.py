@@ -23,20 +23,21 @@ import numpy as np
 from plant_emulator.sensors import command_on_bus, quantization_table
 
 from ..config import Config
-from ..controller import CONTROLLER_KINDS, N_DIAG, controller_step_inplace, initial_state, reference, theta_norm
+from ..controller import (
+    D_SMALL_DE, D_SMALL_E, D_THETA_MD, N_DIAG, controller_step_inplace, initial_state, theta_norm,
+    trajectory,
+)
+from ..kinds import kind_code
 from ..metrics import summarize
 from ..protocol import (
     CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR, SYNC, EMCY_REASONS,
+    HEARTBEAT_EMULATOR, NO_SEQ, SEQ_MOD, SYNC, EMCY_REASONS,
 )
 from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
 from .options import RuntimeOptions
 from .recorder import RunRecorder
 from .timing import Deadlines, now
-
-SEQ_MOD = 1 << 14
-NO_SEQ = SEQ_MOD - 1  # cmd_seq_echo before any command was applied
 
 TRACE_COLUMNS = (
     "cycle", "t", "wall", "theta_d1", "theta_d2", "theta1", "theta2", "theta_m1", "theta_m2",
@@ -57,12 +58,12 @@ class ControllerNode(BusNode):
         self.opts = opts
         self.ts = cfg.controller.ts
         self.steps = n_steps(cfg) if duration is None else int(round(duration / self.ts))
-        self.kind = CONTROLLER_KINDS[cfg.controller.kind]
+        self.kind = kind_code(cfg.controller.kind)
         self.cp = pack_controller(cfg)
         self.q = quantization_table()
         self.quant = cfg.simulation.quantize
-        self.amp = cfg.simulation.reference.amplitude
-        self.half_period = cfg.simulation.reference.half_period
+        self.amp = cfg.simulation.trajectory.amplitude
+        self.half_period = cfg.simulation.trajectory.half_period
         self.st = initial_state()
         self.u = np.zeros(2)
         self.u_bus = np.zeros(2)
@@ -104,7 +105,7 @@ class ControllerNode(BusNode):
                                 self.cp, self.u, self.diag)
         command_on_bus(self.u, self.q, self.quant, self.u_bus)
         theta_norm(st, 0)
-        reference(0.0, 1.0, 1.0)
+        trajectory(0.0, 1.0, 1.0)
         self.u[:] = 0.0
         self.u_bus[:] = 0.0
 
@@ -162,8 +163,8 @@ class ControllerNode(BusNode):
         """Cycle k: controller step on the newest feedback, command on the bus, trace row."""
         t0 = now()
         t = k * self.ts
-        self.theta_d[0] = reference(t, self.amp[0], self.half_period)
-        self.theta_d[1] = reference(t, self.amp[1], self.half_period)
+        self.theta_d[0] = trajectory(t, self.amp[0], self.half_period)
+        self.theta_d[1] = trajectory(t, self.amp[1], self.half_period)
         controller_step_inplace(self.kind, self.st, self.theta, self.theta_m, self.ia, self.theta_d,
                                 self.cp, self.u, self.diag)
         command_on_bus(self.u, self.q, self.quant, self.u_bus)
@@ -180,7 +181,8 @@ class ControllerNode(BusNode):
         self.commands[k] = self.u_bus
         self.rec.row((k, t, time.time(), self.theta_d[0], self.theta_d[1], self.theta[0], self.theta[1],
                       self.theta_m[0], self.theta_m[1], self.ia[0], self.ia[1], self.u_bus[0], self.u_bus[1],
-                      E1, E2, dg[0, 1], dg[1, 1], dg[0, 2], dg[1, 2], dg[0, 3], dg[1, 3], n1, n2,
+                      E1, E2, dg[0, D_SMALL_E], dg[1, D_SMALL_E], dg[0, D_SMALL_DE], dg[1, D_SMALL_DE],
+                      dg[0, D_THETA_MD], dg[1, D_THETA_MD], n1, n2,
                       fb_age, late * 1e6, compute * 1e6))
         self.cycles_done += 1
 

@@ -29,15 +29,12 @@ from plant_emulator.sensors import measure, quantization_table
 from ..config import Config
 from ..protocol import (
     CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR, SYNC,
+    HEARTBEAT_EMULATOR, NO_SEQ, SEQ_MOD, SYNC,
 )
 from .node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
 from .options import RuntimeOptions
 from .recorder import RunRecorder
 from .timing import Deadlines, now
-
-SEQ_MOD = 1 << 14
-NO_SEQ = SEQ_MOD - 1
 
 TRACE_COLUMNS = ("step", "t", "wall") + STATE_NAMES + ("u1", "u2", "enabled", "latched", "cmd_seq")
 
@@ -256,16 +253,7 @@ class EmulatorNode(BusNode):
                 break
             late = t_wake - grid.deadline
             t0 = now()
-            if not self.latched and t_wake - self.cmd_time >= watchdog:
-                self.latch("command_timeout", step)
-            self._choose_voltage()
-            ok = self.integrate(self.t_sim, h, substeps)
-            step += 1
-            self.t_sim = step * h
-            if step % per_period == 0:
-                self.record(step // per_period, self.t_sim)
-                if ok:
-                    self.publish()
+            step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True)
             self.heartbeat(t_wake)
             self.stats.add(late, now() - t0)
             self.rec.maybe_flush()
@@ -276,15 +264,27 @@ class EmulatorNode(BusNode):
                 for _ in range(skipped):
                     # the watchdog holds for the missed steps too, at their nominal wall time
                     # (else a stall right after a command would keep applying it)
-                    if not self.latched and t_start + step * h - self.cmd_time >= watchdog:
-                        self.latch("command_timeout", step)
-                    self._choose_voltage()
-                    if not self.integrate(self.t_sim, h, substeps):
+                    step, ok = self._realtime_step(step, h, substeps, per_period, t_start + step * h,
+                                                   watchdog, publish=False)
+                    if not ok:
                         break
-                    step += 1
-                    self.t_sim = step * h
-                    if step % per_period == 0:
-                        self.record(step // per_period, self.t_sim)
+
+    def _realtime_step(self, step: int, h: float, substeps: int, per_period: int, t_wall: float,
+                       watchdog: float, publish: bool) -> tuple[int, bool]:
+        """One real-time plant step of h s: the command watchdog at wall time ``t_wall``, the
+        voltage, the integration; at each control period a trace row (and the feedback, if
+        ``publish`` and the plant is inside its envelope). Returns (steps done, inside envelope)."""
+        if not self.latched and t_wall - self.cmd_time >= watchdog:
+            self.latch("command_timeout", step)
+        self._choose_voltage()
+        ok = self.integrate(self.t_sim, h, substeps)
+        step += 1
+        self.t_sim = step * h
+        if step % per_period == 0:
+            self.record(step // per_period, self.t_sim)
+            if ok and publish:
+                self.publish()
+        return step, ok
 
     # -- run -----------------------------------------------------------------------
     def run(self) -> int:
