@@ -29,7 +29,9 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from plant_emulator.numba_cache import cached_njit
 
 from plant_emulator.params import (
     LINK_PARAMETERS, MOTOR_PARAMETERS, N_STATES, PlantParams, pack_plant,
@@ -39,7 +41,7 @@ from .config import Config, ConfigError
 from .kinds import PARAMS
 from .sim import (
     DIVERGED_COST, N_STATS, N_TRACE, ST_MAX_E1, ST_MAX_E2, ST_MEAN_DU, ST_MEAN_U2, ST_SAT,
-    closed_loop_core, kernel_args,
+    closed_loop_core, kernel_args, pack_controller,
 )
 
 #: tunable controller parameter -> (index in the controller vector, config path); from fjr_rt.kinds
@@ -74,7 +76,7 @@ def factor_columns(names: Sequence[str] = MC_PARAMETERS) -> tuple[str, ...]:
 
 
 # ---- kernels ----------------------------------------------------------------------------
-@njit(cache=True, parallel=True)
+@cached_njit(parallel=True)
 def _rows_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period):
     """One closed loop per row i: initial state x0s[i], plant ps[i], controller cps[i]."""
     n = cps.shape[0]
@@ -132,8 +134,6 @@ def _indices(names: Sequence[str]) -> list[int]:
 
 def controller_rows(cfg: Config, names: Sequence[str], X: np.ndarray) -> np.ndarray:
     """Controller vectors (n, N_CONTROLLER_PARAMS): ``cfg``'s, with column k of X as ``names[k]``."""
-    from .sim import pack_controller
-
     X = np.atleast_2d(np.asarray(X, dtype=np.float64))
     if X.shape[1] != len(names):
         raise ValueError(f"X has {X.shape[1]} columns for {len(names)} names {tuple(names)}")
@@ -269,8 +269,6 @@ def montecarlo(cfg: Config, factors: np.ndarray, names: Sequence[str] = MC_PARAM
     plants = [perturbed_plant(cfg.plant, row, names) for row in np.atleast_2d(factors)]
     ps = np.stack([pack_plant(pl) for pl in plants])
     x0s = np.stack([pl.x0() for pl in plants])
-    from .sim import pack_controller
-
     cps = np.tile(pack_controller(cfg), (len(plants), 1))
     metrics = evaluate_rows(cfg, cps, ps, x0s)
     return MonteCarloResult(np.atleast_2d(factors).copy(), factor_columns(names), metrics)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from plant_emulator.numba_cache import cached_njit
 
 from .fuzzy import N_RULES, firing_strengths
 # the kinds and the parameter vector layout are defined once, in fjr_rt.kinds (re-exported here:
@@ -47,7 +47,7 @@ def initial_state() -> np.ndarray:
     return np.zeros((2, N_STATE_COLS))
 
 
-@njit(cache=True)
+@cached_njit
 def _saturate(u: float, umax: float) -> float:
     if u > umax:
         return umax
@@ -56,7 +56,7 @@ def _saturate(u: float, umax: float) -> float:
     return u
 
 
-@njit(cache=True)
+@cached_njit
 def _outer_pid(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndarray) -> float:
     """PID outer loop on the link angle: desired rotor angle theta_md (rotor rad). Updates st."""
     ts = cp[C_TS]
@@ -73,7 +73,7 @@ def _outer_pid(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndar
     return cp[C_KP] * err + cp[C_KD] * d_err + cp[C_KI] * st[j, S_INTEGRAL]
 
 
-@njit(cache=True)
+@cached_njit
 def _inner_error(j: int, theta_md: float, theta_m: float, cp: np.ndarray, st: np.ndarray):
     """Rotor-angle error e and its filtered difference de. Updates st."""
     e = theta_md - theta_m
@@ -88,7 +88,7 @@ def _inner_error(j: int, theta_md: float, theta_m: float, cp: np.ndarray, st: np
     return e, de
 
 
-@njit(cache=True)
+@cached_njit
 def controller_step_inplace(
     kind: int,
     st: np.ndarray,
@@ -146,7 +146,7 @@ def controller_step_inplace(
         diag[j, D_THETA_MD] = theta_md
 
 
-@njit(cache=True)
+@cached_njit
 def controller_step(kind: int, state: np.ndarray, theta: np.ndarray, theta_m: np.ndarray,
                     ia: np.ndarray, theta_d: np.ndarray, cp: np.ndarray):
     """One control period: returns (u (2,) volts, new_state, diag (2, N_DIAG)). ``state`` is not modified."""
@@ -157,7 +157,7 @@ def controller_step(kind: int, state: np.ndarray, theta: np.ndarray, theta_m: np
     return u, new_state, diag
 
 
-@njit(cache=True)
+@cached_njit
 def theta_norm(st: np.ndarray, j: int) -> float:
     """Euclidean norm of joint j's adaptive parameters (summed in rule order)."""
     s = 0.0
@@ -173,7 +173,7 @@ def lowpass_coefficient(cutoff_hz: float | None, ts: float) -> float:
     return math.exp(-2.0 * math.pi * cutoff_hz * ts)
 
 
-@njit(cache=True)
+@cached_njit
 def trajectory(t: float, amplitude: float, half_period: float) -> float:
     """The desired link angle theta_d(t) = A (1 - cos(pi t / T)), rad (config: simulation.trajectory).
 

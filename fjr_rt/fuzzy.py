@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from plant_emulator.numba_cache import cached_njit
 
 N_RULES = 9
 RULE_LABELS = tuple(f"{a}{b}" for a in "NZP" for b in "NZP")
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def mu_negative(x: float) -> float:
     """zmf(x; -1, 0): 1 for x <= -1, 1 - 2(x+1)^2 on [-1, -0.5], 2x^2 on [-0.5, 0], 0 for x >= 0."""
     if x <= -1.0:
@@ -28,13 +28,13 @@ def mu_negative(x: float) -> float:
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def mu_zero(x: float, sigma: float) -> float:
     """Gaussian exp(-x^2 / (2 sigma^2)); > 0 everywhere in float64 for |x| < ~19 sigma."""
     return math.exp(-x * x / (2.0 * sigma * sigma))
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def mu_positive(x: float) -> float:
     """smf(x; 0, 1): 0 for x <= 0, 2x^2 on [0, 0.5], 1 - 2(x-1)^2 on [0.5, 1], 1 for x >= 1."""
     if x <= 0.0:
@@ -46,7 +46,7 @@ def mu_positive(x: float) -> float:
     return 1.0
 
 
-@njit(cache=True)
+@cached_njit
 def firing_strengths(e: float, de: float, sigma: float, xi: np.ndarray) -> None:
     """Normalized firing strengths xi (9,) of the rules for inputs e and de/dt, in place.
 

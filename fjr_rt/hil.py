@@ -1,20 +1,19 @@
-"""The one-command HIL demo: emulator and controller as two processes on one bus."""
+"""The one-command HIL demo: emulator and controller as two processes on one bus.
+
+The processes are started and stopped by the pair harness (:mod:`fjr_rt.pair`)."""
 
 from __future__ import annotations
 
-import json
-import os
-import random
-import signal
-import subprocess
-import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from .runtime.busio import vcan_available
+from .pair import Pair, PairBus, default_bus
+from .runtime.recorder import read_trace
+
+__all__ = ["HilResult", "compare_with_offline", "default_bus_args", "read_trace", "run_hil"]
 
 
 @dataclass
@@ -31,70 +30,27 @@ class HilResult:
         return self.controller_status == 0 and self.emulator_status == 0
 
 
-def default_bus_args(port: int | None = None) -> list[str]:
+def default_bus_args() -> list[str]:
     """SocketCAN vcan0 when it exists, otherwise udp_multicast on a private group and port."""
-    if vcan_available("vcan0"):
-        return ["--interface", "socketcan", "--channel", "vcan0"]
-    rnd = random.Random(os.getpid() ^ time.time_ns())
-    port = port or rnd.randrange(20000, 60000)
-    group = f"239.255.{rnd.randrange(1, 255)}.{rnd.randrange(1, 255)}"  # administratively scoped
-    return ["--interface", "udp_multicast", "--channel", group, "--bus-kwargs", f"port={port}"]
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
+    return default_bus().args
 
 
 def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None,
-            duration: float | None = None, bus_args: list[str] | None = None,
-            extra_args: list[str] | None = None, controller_args: list[str] | None = None,
-            emulator_args: list[str] | None = None, timeout: float | None = None,
+            duration: float | None = None, bus: PairBus | None = None,
+            extra_args: Sequence[str] = (), controller_args: Sequence[str] = (),
+            emulator_args: Sequence[str] = (), timeout: float | None = None,
             quiet: bool = False) -> HilResult:
-    """Start the emulator, then the controller; wait for the controller; stop the emulator."""
+    """Start the emulator, then the controller; wait for the controller; stop the emulator.
+
+    ``extra_args`` go to both processes; the controller runs ``duration`` s (default: the
+    config's). Past ``timeout`` (default 60 s + 20 x the duration) the controller is stopped."""
     out = Path(out or f"runs/hil-case{case}-{mode}")
-    bus_args = bus_args or default_bus_args()
-    common = bus_args + ["--mode", mode, "--case", str(case)] + (extra_args or [])
-    emu_cmd = [sys.executable, "-m", "fjr_rt.cli.emulator", *common, "--out", str(out / "emulator"),
-               *(emulator_args or [])]
-    ctl_cmd = [sys.executable, "-m", "fjr_rt.cli.controller", *common, "--out", str(out / "controller"),
-               *(["--duration", str(duration)] if duration else []), *(controller_args or [])]
-    stderr = subprocess.DEVNULL if quiet else None
-    emu = subprocess.Popen(emu_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
-    try:
-        time.sleep(0.3)  # let the emulator join the bus before the controller's first frames
-        ctl = subprocess.Popen(ctl_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
-        limit = timeout or (60.0 + 20.0 * (duration or 20.0))
-        try:
-            ctl_status = ctl.wait(timeout=limit)
-        except subprocess.TimeoutExpired:
-            ctl.send_signal(signal.SIGTERM)
-            ctl_status = ctl.wait(timeout=10)
-    except BaseException:
-        for p in (emu,):
-            p.kill()
-        raise
-    emu.send_signal(signal.SIGTERM)
-    try:
-        emu_status = emu.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        emu.kill()
-        emu_status = emu.wait()
-    return HilResult(out, bus_args, ctl_status, emu_status,
-                     _read_json(out / "controller" / "summary.json"),
-                     _read_json(out / "emulator" / "summary.json"))
-
-
-def read_trace(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:
-    """Columns and data of a run's trace.csv (complete rows only)."""
-    path = Path(path)
-    with open(path) as f:
-        header = f.readline().strip().split(",")
-        rows = [line for line in f if line.endswith("\n") and line.count(",") == len(header) - 1]
-    data = np.array([[float(v) for v in r.split(",")] for r in rows]) if rows else np.zeros((0, len(header)))
-    return tuple(header), data
+    pair = Pair(out, bus, mode=mode, case=case, args=extra_args,
+                controller_args=[*(["--duration", str(duration)] if duration else []), *controller_args],
+                emulator_args=emulator_args, output="devnull" if quiet else "inherit")
+    status = pair.run(timeout or (60.0 + 20.0 * (duration or 20.0)))
+    return HilResult(out, pair.bus.args, status["controller"], status["emulator"],
+                     pair.procs["controller"].summary(), pair.procs["emulator"].summary())
 
 
 def compare_with_offline(out: str | Path, trace) -> tuple[int, float, float, float]:

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .hil import read_trace
-from .runtime.recorder import read_events
+from .pair import Pair, private_bus, read_json
+from .runtime.recorder import read_events, read_trace
 
 #: Working directory of the child processes (the checkout, so relative config paths resolve).
 REPO = Path(__file__).resolve().parent.parent
@@ -44,17 +44,6 @@ REPO = Path(__file__).resolve().parent.parent
 TS = 0.001
 TOLERANT = {"watchdog_periods": 50}  # 50 ms watchdogs instead of 3 periods (both processes)
 PATIENT = {"watchdog_periods": 200}  # rows about frame classification: ride out scheduling stalls
-_PORT = [0]
-
-
-def bus_args() -> list[str]:
-    """A private udp_multicast group and port for one run."""
-    if not _PORT[0]:
-        _PORT[0] = 20000 + (os.getpid() * 37) % 30000
-    _PORT[0] += 1
-    g = _PORT[0]
-    return ["--interface", "udp_multicast", "--channel", f"239.255.{(g >> 8) & 0xFF}.{g & 0xFF or 1}",
-            "--bus-kwargs", f"port={_PORT[0]}"]
 
 
 def yaml_overlay(path: Path, bus: dict | None) -> list[str]:
@@ -65,87 +54,24 @@ def yaml_overlay(path: Path, bus: dict | None) -> list[str]:
     return ["--config", str(path)]
 
 
-# -- processes -------------------------------------------------------------------------
-class Pair:
-    """Emulator and controller processes of one run (started, killed, restarted by hand)."""
-
-    def __init__(self, out: Path, mode: str = "realtime", duration: float = 3.0,
-                 ctl_fault: str | None = None, emu_fault: str | None = None,
-                 ctl_bus: dict | None = None, emu_bus: dict | None = None, case: int = 1,
-                 user: list[str] | None = None) -> None:
-        self.out = out
-        if out.exists():
-            shutil.rmtree(out)
-        out.mkdir(parents=True)
-        self.bus = bus_args()
-        self.common = self.bus + ["--mode", mode, "--case", str(case)]
-        self.ctl_extra = (yaml_overlay(out / "ctl.yaml", ctl_bus) + (["--fault", ctl_fault] if ctl_fault else [])
-                          + ["--duration", str(duration)])
-        self.emu_extra = yaml_overlay(out / "emu.yaml", emu_bus) + (["--fault", emu_fault] if emu_fault else [])
-        self.user = user or []
-        self.duration = duration
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def start(self, role: str, name: str | None = None) -> subprocess.Popen:
-        name = name or role
-        mod = "fjr_rt.cli.controller" if role == "controller" else "fjr_rt.cli.emulator"
-        extra = self.ctl_extra if role == "controller" else self.emu_extra
-        cmd = [*self.user, sys.executable, "-m", mod, *self.common, "--out", str(self.out / name), *extra]
-        log = open(self.out / f"{name}.stderr", "w")
-        p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, cwd=REPO)
-        self.procs[name] = p
-        return p
-
-    def run(self, timeout: float | None = None) -> dict[str, int]:
-        """The ordinary run: emulator, then controller; wait; stop the emulator."""
-        self.start("emulator")
-        time.sleep(0.3)
-        self.start("controller")
-        return self.finish(timeout)
-
-    def finish(self, timeout: float | None = None) -> dict[str, int]:
-        status = {}
-        limit = timeout or 90.0 + 3.0 * self.duration
-        ctl = self.procs.get("controller")
-        if ctl is not None:
-            try:
-                status["controller"] = ctl.wait(timeout=limit)
-            except subprocess.TimeoutExpired:
-                ctl.send_signal(signal.SIGTERM)
-                status["controller"] = ctl.wait(timeout=15)
-        for name, p in self.procs.items():
-            if name == "controller":
-                continue
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-            try:
-                status[name] = p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                status[name] = p.wait()
-        for name, p in self.procs.items():
-            status.setdefault(name, p.returncode)
-        return status
-
-    def wait_event(self, name: str, event: str, timeout: float, **match) -> dict | None:
-        """Wait until ``name``'s events.jsonl has ``event`` (with fields ``match``)."""
-        end = time.time() + timeout
-        path = self.out / name / "events.jsonl"
-        while time.time() < end:
-            for e in read_events(path):
-                if e.get("event") == event and all(e.get(k) == v for k, v in match.items()):
-                    return e
-            if any(p.poll() is not None for p in self.procs.values() if p is self.procs.get(name)):
-                return None
-            time.sleep(0.05)
-        return None
+# -- processes (the pair harness, fjr_rt.pair) -------------------------------------------
+def make_pair(out: Path, mode: str = "realtime", duration: float = 3.0,
+              ctl_fault: str | None = None, emu_fault: str | None = None,
+              ctl_bus: dict | None = None, emu_bus: dict | None = None, case: int = 1) -> Pair:
+    """The processes of one row's run on a private udp_multicast bus, in a fresh ``out``;
+    outputs in ``out/<name>.stderr``. Start them with ``start_both()`` or one by one."""
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    ctl = (yaml_overlay(out / "ctl.yaml", ctl_bus) + (["--fault", ctl_fault] if ctl_fault else [])
+           + ["--duration", str(duration)])
+    emu = yaml_overlay(out / "emu.yaml", emu_bus) + (["--fault", emu_fault] if emu_fault else [])
+    return Pair(out, private_bus(), mode=mode, case=case, controller_args=ctl, emulator_args=emu)
 
 
-def read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
+def time_limit(duration: float) -> float:
+    """How long a row's controller may run before it is stopped, s."""
+    return 90.0 + 3.0 * duration
 
 
 # -- figures ---------------------------------------------------------------------------
@@ -356,8 +282,8 @@ class Suite:
 
     def pair(self, name: str, **kw) -> tuple[Pair, dict]:
         kw.setdefault("duration", self.dur)
-        p = Pair(self.out / name, **kw)
-        return p, p.run()
+        p = make_pair(self.out / name, **kw)
+        return p, p.run(time_limit(kw["duration"]))
 
     # clean baselines
     def clean_runs(self) -> None:
@@ -449,23 +375,20 @@ class Suite:
     def kill_emulator(self) -> None:
         for label, wd in (("feedback-timeout", 50), ("peer-restart", 120_000)):
             name = f"kill-emulator-{label}"
-            p = Pair(self.out / name, duration=150.0, ctl_bus={"watchdog_periods": wd}, emu_bus=TOLERANT)
-            p.start("emulator")
-            time.sleep(0.3)
-            p.start("controller")
-            e = p.wait_event("emulator", "run_started", 120)
+            p = make_pair(self.out / name, duration=150.0, ctl_bus={"watchdog_periods": wd}, emu_bus=TOLERANT)
+            emu0, ctl_p = p.start_both()
+            e = emu0.wait_event("run_started", 120)
             time.sleep(1.0)
             onset = time.time()
-            p.procs["emulator"].kill()
-            p.start("emulator", "emulator2")
+            emu0.kill()
+            emu2_p = p.start("emulator", "emulator2")
             # the restarted emulator takes seconds to start here; give it time, then stop the run
-            up = p.wait_event("emulator2", "start", 120)
+            up = emu2_p.wait_event("start", 120)
             end = time.time() + 3.0
-            while time.time() < end and p.procs["controller"].poll() is None:
+            while time.time() < end and ctl_p.alive():
                 time.sleep(0.1)
-            if p.procs["controller"].poll() is None:
-                p.procs["controller"].send_signal(signal.SIGTERM)
-            st = p.finish()
+            ctl_p.signal(signal.SIGTERM)
+            st = p.finish(time_limit(150.0))
             row, ctl, emu = standard_row(name, "emulator killed (SIGKILL) and restarted mid-run",
                                          f"ctl watchdog {wd} periods ({wd * TS:g} s)", p.out,
                                          self.clean.get("tolerant"), st, onset=onset if e else None)
@@ -491,16 +414,15 @@ class Suite:
 
     def kill_controller(self) -> None:
         name = "kill-controller"
-        p = Pair(self.out / name, duration=12.0, ctl_bus={"watchdog_periods": 50, "on_drive_fault": "reenable"})
-        p.start("emulator")
-        time.sleep(0.3)
-        p.start("controller")
-        e = p.wait_event("emulator", "run_started", 90)
+        p = make_pair(self.out / name, duration=12.0,
+                      ctl_bus={"watchdog_periods": 50, "on_drive_fault": "reenable"})
+        emu_p, ctl_p = p.start_both()
+        e = emu_p.wait_event("run_started", 90)
         time.sleep(1.5)
         onset = time.time()
-        p.procs["controller"].kill()
+        ctl_p.kill()
         time.sleep(1.0)
-        st = p.finish()
+        st = p.finish(time_limit(12.0))
         row, ctl, emu = standard_row(name, "controller killed (SIGKILL) mid-run", "emu watchdog 3 periods",
                                      p.out, self.clean.get("tolerant"), st, onset=onset if e else None)
         row.verdict = check_controller_kill(p.out, emu, onset)
@@ -689,14 +611,12 @@ def run_soak(out: Path, seconds: float, watchdog: int = 1000) -> dict:
     load = subprocess.Popen(load_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         wd = {"watchdog_periods": watchdog}
-        p = Pair(out, duration=seconds, ctl_bus=wd, emu_bus=wd)
-        p.start("emulator")
-        time.sleep(0.3)
-        p.start("controller")
+        p = make_pair(out, duration=seconds, ctl_bus=wd, emu_bus=wd)
+        emu_p, ctl_p = p.start_both()
         samples = []
         t0 = time.time()
-        while p.procs["controller"].poll() is None and time.time() - t0 < seconds + 180:
-            samples.append((time.time() - t0, rss_kb(p.procs["controller"].pid), rss_kb(p.procs["emulator"].pid)))
+        while ctl_p.alive() and time.time() - t0 < seconds + 180:
+            samples.append((time.time() - t0, rss_kb(ctl_p.pid), rss_kb(emu_p.pid)))
             time.sleep(5.0)
         st = p.finish(timeout=60)
     finally:

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from plant_emulator.numba_cache import cached_njit
 
 from plant_emulator.dynamics import inside_envelope, rk4_period_work
 from plant_emulator.params import N_STATES, pack_plant
@@ -80,7 +82,7 @@ ST_MEAN_U2, ST_MEAN_DU, ST_MAX_E1, ST_MAX_E2, ST_SAT = range(5)
 N_STATS = 5
 
 
-@njit(cache=True)
+@cached_njit
 def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace):
     """Run ``steps`` control periods; fill ``trace`` (steps + 1, N_TRACE) if it has rows.
 
@@ -91,7 +93,7 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
                             np.zeros(0))
 
 
-@njit(cache=True)
+@cached_njit
 def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace, stats):
     """:func:`closed_loop_kernel`, also filling ``stats`` (ST_* layout) if it has N_STATS entries."""
     x = x0.copy()
@@ -173,7 +175,7 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
     return acc / total, steps, False
 
 
-@njit(cache=True, parallel=True)
+@cached_njit(parallel=True)
 def cost_batch_kernel(gains, x0, p, cp, kind, steps, substeps, q, quant, amp, half_period):
     """CF for each row (kp, kd, ki) of ``gains``, in parallel over rows (deterministic per row)."""
     n = gains.shape[0]

@@ -1,5 +1,5 @@
-"""The robot emulator: plant model, drive and sensor models, and the fjr-emulator process."""
+"""The robot: plant model, drive and sensor models, and the stiff reference solver.
 
-from .numba_cache import configure as _configure_numba_cache
-
-NUMBA_CACHE_DIR = _configure_numba_cache()
+Imports nothing of fjr_rt. Its kernels (and fjr_rt's) are compiled into a numba cache keyed
+by the source version (:mod:`plant_emulator.numba_cache`).
+"""

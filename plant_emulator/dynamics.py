@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .numba_cache import cached_njit
 
 from .params import (
     P_B, P_G, P_GEAR, P_J, P_K, P_KB, P_KM, P_L, P_L1, P_L2, P_M1, P_M2,
@@ -27,7 +27,7 @@ from .params import (
 )
 
 
-@njit(cache=True)
+@cached_njit
 def voltage_pulse(t: float, p: np.ndarray) -> float:
     """Periodic pulse disturbance at time t (s), V: amplitude while (t - delay) mod period < width*period."""
     amp = p[P_PULSE_AMP]
@@ -40,7 +40,7 @@ def voltage_pulse(t: float, p: np.ndarray) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@cached_njit
 def motor_voltage(t: float, u_cmd: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """Voltage at the motor terminals: drive saturation of the command plus the pulse disturbance."""
     umax = p[P_UMAX]
@@ -54,7 +54,7 @@ def motor_voltage(t: float, u_cmd: np.ndarray, p: np.ndarray, out: np.ndarray) -
         out[i] = u + d
 
 
-@njit(cache=True)
+@cached_njit
 def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
     """State derivative dx = f(t, x, u_motor) (u_motor: voltage at the terminals, V)."""
     th1 = x[0]
@@ -110,7 +110,7 @@ def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx:
     dx[9] = (u_motor[1] - p[P_R + 1] * x[9] - p[P_KB + 1] * x[7]) / p[P_L + 1]
 
 
-@njit(cache=True)
+@cached_njit
 def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int,
                     p: np.ndarray, work: np.ndarray) -> None:
     """:func:`rk4_period` with caller-owned scratch ``work`` (6, N_STATES): no allocation.
@@ -143,13 +143,13 @@ def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, subs
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit(cache=True)
+@cached_njit
 def rk4_period(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int, p: np.ndarray) -> None:
     """Advance ``x`` in place by one control period ``ts`` (s) with ``substeps`` RK4 steps, u_cmd held."""
     rk4_period_work(x, u_cmd, t0, ts, substeps, p, np.empty((6, N_STATES)))
 
 
-@njit(cache=True)
+@cached_njit
 def inside_envelope(x: np.ndarray, p: np.ndarray) -> bool:
     """True when every state is finite and within the configured envelope."""
     for i in range(N_STATES):

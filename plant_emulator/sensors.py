@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from .numba_cache import cached_njit
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ VOLTAGE = SignalResolution("voltage", "V", 2.0**-9, 16, -40.0, 40.0)
 SIGNALS: dict[str, SignalResolution] = {s.name: s for s in (THETA, THETA_M, CURRENT, VOLTAGE)}
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def quantize(value: float, scale: float, minimum: float, maximum: float) -> float:
     """Round ``value`` to the nearest count (half away from zero) and clamp.
 
@@ -92,7 +92,7 @@ def quantization_table() -> np.ndarray:
 Q_THETA, Q_THETA_M, Q_CURRENT, Q_VOLTAGE = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@cached_njit
 def measure(x: np.ndarray, q: np.ndarray, quant: bool, theta: np.ndarray, theta_m: np.ndarray,
             ia: np.ndarray) -> None:
     """Sensor model: the quantized joint encoder, rotor encoder and current of state x."""
@@ -107,7 +107,7 @@ def measure(x: np.ndarray, q: np.ndarray, quant: bool, theta: np.ndarray, theta_
             ia[j] = x[8 + j]
 
 
-@njit(cache=True)
+@cached_njit
 def command_on_bus(u: np.ndarray, q: np.ndarray, quant: bool, out: np.ndarray) -> None:
     """The voltage command as the drive receives it (quantized and clamped like the CAN signal)."""
     for j in range(2):

@@ -9,14 +9,11 @@ Nothing here asserts on timing figures.
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
-import signal
 import subprocess
-import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -24,6 +21,7 @@ import can
 import numpy as np
 import pytest
 
+from fjr_rt.pair import NodeProcess, Pair, PairBus, private_bus, socketcan_bus
 from fjr_rt.protocol import HB_SEQ_MOD, NO_SEQ  # noqa: F401  (from the DBC definition; NO_SEQ for the tests)
 from fjr_rt.runtime.recorder import read_events  # noqa: F401  (re-exported for the tests)
 
@@ -31,42 +29,14 @@ REPO = Path(__file__).resolve().parent.parent
 SCALE = float(os.environ.get("FJR_TIMEOUT_SCALE", "1") or 1)
 TS = 0.001  # control period of every case (controller.ts)
 
-_ports = itertools.count()
 
 
 def scaled(seconds: float) -> float:
     return seconds * SCALE
 
 
-# -- the bus -----------------------------------------------------------------------------
-@dataclass
-class HilBus:
-    """One test's bus: command-line arguments for the processes and can.Bus kwargs."""
-
-    interface: str
-    channel: str
-    port: int | None = None
-
-    @property
-    def args(self) -> list[str]:
-        a = ["--interface", self.interface, "--channel", self.channel]
-        if self.port is not None:
-            a += ["--bus-kwargs", f"port={self.port}"]
-        return a
-
-    @property
-    def kwargs(self) -> dict[str, Any]:
-        kw: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
-        if self.port is not None:
-            kw.update(port=self.port, fd=False)
-        return kw
-
-    def open(self) -> can.BusABC:
-        return can.Bus(**self.kwargs)
-
-    @property
-    def echoes(self) -> bool:
-        return self.interface == "udp_multicast"
+# -- the bus (fjr_rt.pair's) --------------------------------------------------------------
+HilBus = PairBus
 
 
 def use_socketcan() -> bool:
@@ -80,15 +50,11 @@ def use_socketcan() -> bool:
     return vcan_available("vcan0")
 
 
-def new_bus() -> HilBus:
+def new_bus() -> PairBus:
     """SocketCAN vcan0, or udp_multicast on a group and port no other test uses."""
     if use_socketcan():
-        return HilBus("socketcan", os.environ.get("FJR_TEST_CHANNEL", "vcan0"))
-    n = next(_ports)
-    base = 20000 + (os.getpid() * 97) % 20000
-    port = base + 2 * n
-    group = f"239.255.{1 + os.getpid() % 250}.{1 + n % 250}"
-    return HilBus("udp_multicast", group, port)
+        return socketcan_bus(os.environ.get("FJR_TEST_CHANNEL", "vcan0"))
+    return private_bus()
 
 
 @pytest.fixture()
@@ -103,106 +69,58 @@ def bus_overlay(path: Path, **bus: Any) -> Path:
     return path
 
 
-# -- processes ----------------------------------------------------------------------------
-MODULES = {"emulator": "fjr_rt.cli.emulator", "controller": "fjr_rt.cli.controller"}
-
-
+# -- processes (started by fjr_rt.pair's harness) -----------------------------------------
 @dataclass
 class Proc:
-    role: str
-    out: Path
-    popen: subprocess.Popen
-    cmd: list[str]
-    log: Path
-    killed_at: float | None = None  # time.time() of a SIGKILL from the test
-    _status: int | None = field(default=None, repr=False)
+    """A process started by the harness, with the tests' waits: a timeout is an AssertionError
+    carrying the process's output (and kills it)."""
+
+    node: NodeProcess
+
+    def __getattr__(self, name: str) -> Any:  # role, out, popen, cmd, log, alive, signal, ...
+        return getattr(self.node, name)
 
     def wait(self, timeout: float = 60.0) -> int:
         try:
-            return self.popen.wait(timeout=scaled(timeout))
+            return self.node.wait(scaled(timeout))
         except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait()
+            self.node.kill()
             raise AssertionError(f"{self.role} did not exit within {scaled(timeout):.0f} s\n"
                                  + self.stderr()) from None
 
-    def signal(self, sig: int) -> float:
-        t = time.time()
-        self.popen.send_signal(sig)
-        if sig == signal.SIGKILL:
-            self.killed_at = t
-        return t
-
-    def alive(self) -> bool:
-        return self.popen.poll() is None
-
     def stderr(self) -> str:
-        try:
-            return self.log.read_text(errors="replace")[-4000:]
-        except OSError:
-            return ""
-
-    # run record
-    def events(self) -> list[dict]:
-        return read_events(self.out / "events.jsonl")
-
-    def event(self, kind: str, **match: Any) -> dict | None:
-        for e in self.events():
-            if e.get("event") == kind and all(e.get(k) == v for k, v in match.items()):
-                return e
-        return None
+        return self.node.stderr(tail=4000)
 
     def wait_event(self, kind: str, timeout: float = 60.0, **match: Any) -> dict:
-        end = time.monotonic() + scaled(timeout)
-        while time.monotonic() < end:
-            e = self.event(kind, **match)
-            if e is not None:
-                return e
-            if not self.alive():
-                e = self.event(kind, **match)
-                if e is not None:
-                    return e
-                raise AssertionError(f"{self.role} exited ({self.popen.returncode}) before event "
-                                     f"{kind} {match}\n{self.stderr()}")
-            time.sleep(0.05)
+        e = self.node.wait_event(kind, scaled(timeout), **match)
+        if e is not None:
+            return e
+        if not self.alive():
+            raise AssertionError(f"{self.role} exited ({self.popen.returncode}) before event "
+                                 f"{kind} {match}\n{self.stderr()}")
         raise AssertionError(f"{self.role}: no event {kind} {match} within {scaled(timeout):.0f} s\n"
                              + self.stderr())
 
     def summary(self) -> dict:
         return json.loads((self.out / "summary.json").read_text())
 
-    def trace(self):
-        from fjr_rt.hil import read_trace
-
-        return read_trace(self.out / "trace.csv")
-
     def frames(self) -> list[can.Message]:
         return read_frames(self.out / "frames.log")
 
     def cleanup(self) -> None:
-        if self.alive():
-            self.popen.kill()
-            self.popen.wait()
+        self.node.kill()
 
 
-def start(role: str, bus: HilBus, out: Path, mode: str = "lockstep", case: int = 1,
+def start(role: str, bus: PairBus, out: Path, mode: str = "lockstep", case: int = 1,
           configs: list[Path] | tuple = (), duration: float | None = None,
           extra: list[str] | tuple = ()) -> Proc:
-    out.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", MODULES[role], *bus.args, "--mode", mode, "--case", str(case),
-           "--out", str(out)]
-    for c in configs:
-        cmd += ["--config", str(c)]
+    """One process on ``bus`` with its record in ``out`` and its output in ``out``.stderr."""
+    args = [a for c in configs for a in ("--config", str(c))]
     if duration is not None:
-        cmd += ["--duration", str(duration)]
-    cmd += ["--no-rt", *extra]
-    env = dict(os.environ)
-    env.pop("PYTHONWARNINGS", None)
-    log = out.parent / f"{out.name}.stderr"
-    with open(log, "w") as f:
-        p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
-                             cwd=REPO, env=env)
-    return Proc(role, out, p, cmd, log)
+        args += ["--duration", str(duration)]
+    pair = Pair(out.parent, bus, mode=mode, case=case, args=[*args, "--no-rt"],
+                env={"PYTHONWARNINGS": None})
+    return Proc(pair.start(role, out.name, extra, out=out))
 
 
 class Procs:

@@ -4,7 +4,6 @@ under load a real-time run may fail safe, and the tests accept that, but never a
 The full table with figures: ``python -m fjr_rt.reliability`` (docs/reliability.md)."""
 from __future__ import annotations
 
-import glob
 import json
 import os
 import shutil
@@ -17,19 +16,8 @@ import numpy as np
 import pytest
 
 from fjr_rt.hil import compare_with_offline, read_trace, run_hil
+from fjr_rt.pair import private_bus
 from fjr_rt.runtime.recorder import read_events
-
-_PORT = [0]
-
-
-def bus_args() -> list[str]:
-    if not _PORT[0]:
-        _PORT[0] = 20000 + (os.getpid() * 53 + 7) % 30000
-    _PORT[0] += 1
-    p = _PORT[0]
-    return ["--interface", "udp_multicast", "--channel", f"239.255.{(p >> 8) & 0xFF}.{(p & 0xFF) or 1}",
-            "--bus-kwargs", f"port={p}"]
-
 
 def overlay(path: Path, **bus) -> list[str]:
     path.write_text("bus:\n" + "".join(f"  {k}: {v}\n" for k, v in bus.items()))
@@ -51,7 +39,7 @@ def offline_case1():
 def test_duplicates_never_applied_lockstep(tmp_path, offline_case1):
     """5 % duplicated frames both ways: every duplicate is REPEATED and the lock-step trajectory
     stays bit-for-bit the offline one (a duplicate SYNC or CMD applied would change it)."""
-    res = run_hil(1, "lockstep", tmp_path / "run", 0.3, bus_args=bus_args(), quiet=True,
+    res = run_hil(1, "lockstep", tmp_path / "run", 0.3, bus=private_bus(), quiet=True,
                   controller_args=["--fault", "dup=0.05,seed=4"])
     assert res.ok, (res.controller_status, res.emulator_status)
     f = res.controller["faults"]
@@ -65,7 +53,7 @@ def test_duplicates_never_applied_lockstep(tmp_path, offline_case1):
 def test_corrupted_frames_all_rejected_and_counted_lockstep(tmp_path, offline_case1):
     """One 2-bit-corrupted copy per frame mixed into both directions: the CRC-8 (0x1D, Hamming
     distance 3 at this length) rejects every one, each counted as ERROR crc; trajectory unchanged."""
-    res = run_hil(1, "lockstep", tmp_path / "run", 0.3, bus_args=bus_args(), quiet=True,
+    res = run_hil(1, "lockstep", tmp_path / "run", 0.3, bus=private_bus(), quiet=True,
                   controller_args=["--fault", "extra=1,bits=2,seed=9"])
     assert res.ok, (res.controller_status, res.emulator_status)
     f = res.controller["faults"]
@@ -89,7 +77,7 @@ def test_loss_5pct_realtime_completes_or_fails_safe(tmp_path):
     fails safe: FAULT with a watchdog reason, zero volts at the drive; the log is complete."""
     out = tmp_path / "run"
     cfg = overlay(tmp_path / "bus.yaml", watchdog_periods=50)
-    res = run_hil(1, "realtime", out, 1.5, bus_args=bus_args(), quiet=True, extra_args=cfg,
+    res = run_hil(1, "realtime", out, 1.5, bus=private_bus(), quiet=True, extra_args=cfg,
                   controller_args=["--fault", "drop=0.05,seed=2"])
     ctl, emu = res.controller, res.emulator
     assert res.controller_status in (0, 3) and res.emulator_status == 0
@@ -111,7 +99,7 @@ def test_silence_latches_then_recovers_only_by_explicit_reenable(tmp_path):
     out = tmp_path / "run"
     ctl_cfg = overlay(tmp_path / "ctl.yaml", watchdog_periods=1000, on_drive_fault="reenable")
     emu_cfg = overlay(tmp_path / "emu.yaml", watchdog_periods=10)
-    res = run_hil(1, "realtime", out, 3.0, bus_args=bus_args(), quiet=True,
+    res = run_hil(1, "realtime", out, 3.0, bus=private_bus(), quiet=True,
                   controller_args=[*ctl_cfg, "--fault", "silence=1.2:0.2"], emulator_args=emu_cfg)
     assert res.controller_status == 0, res.controller.get("fault_reason")
     sil = res.controller["faults"]["silence"]
@@ -175,23 +163,11 @@ def _as_nobody() -> tuple[list[str], dict, str] | str:
 
 def _seed_numba_cache(cache: Path) -> None:
     """Copy this process's numba cache where nobody can write (else nobody compiles it all anew)."""
-    import numba
+    from plant_emulator import numba_cache
 
-    import plant_emulator
-
-    repo = Path(__file__).resolve().parent.parent
-    versioned = getattr(plant_emulator, "NUMBA_CACHE_DIR", None)  # <root>/<source digest> layout
-    if versioned and os.path.isdir(versioned):
+    versioned = numba_cache.cache_dir()  # <root>/<source digest> layout
+    if os.path.isdir(versioned):
         shutil.copytree(versioned, cache / os.path.basename(versioned), dirs_exist_ok=True)
-        return
-    from numba.core.caching import _CacheLocator
-
-    for pkg in ("fjr_rt", "plant_emulator"):  # numba's default: __pycache__ beside the sources
-        dst = cache / _CacheLocator.get_suitable_cache_subpath(str(repo / pkg / "x.py"))
-        dst.mkdir(parents=True, exist_ok=True)
-        for f in glob.glob(str(repo / pkg / "__pycache__" / "*.nb[ic]")):
-            shutil.copy2(f, dst)
-    del numba
 
 
 def test_lockstep_pair_runs_unprivileged(tmp_path_factory):
@@ -208,8 +184,11 @@ def test_lockstep_pair_runs_unprivileged(tmp_path_factory):
         _seed_numba_cache(cache)
         subprocess.run(["chmod", "-R", "a+rwX", str(cache)], check=True)
         env.update(NUMBA_CACHE_DIR=str(cache), HOME=str(base))
+        b = private_bus()
         code = (f"import json, sys; sys.executable = {python!r}; from fjr_rt.hil import run_hil; "
-                f"r = run_hil(1, 'lockstep', {str(base / 'run')!r}, 0.2, bus_args={bus_args()!r}, quiet=True, timeout=600); "
+                "from fjr_rt.pair import PairBus; "
+                f"r = run_hil(1, 'lockstep', {str(base / 'run')!r}, 0.2, "
+                f"bus=PairBus({b.interface!r}, {b.channel!r}, {b.port!r}), quiet=True, timeout=600); "
                 "print(json.dumps([r.controller_status, r.emulator_status, r.controller.get('state'), "
                 "r.controller.get('cycles_recorded')]))")
         p = subprocess.run([*prefix, python, "-c", code], capture_output=True, text=True, env=env,

@@ -117,3 +117,13 @@ def read_events(path: str | Path) -> list[dict]:
             except ValueError:
                 pass
     return out
+
+
+def read_trace(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:
+    """Columns and data of a run's trace.csv (complete rows only: a killed run may end mid-line)."""
+    path = Path(path)
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+        rows = [line for line in f if line.endswith("\n") and line.count(",") == len(header) - 1]
+    data = np.array([[float(v) for v in r.split(",")] for r in rows]) if rows else np.zeros((0, len(header)))
+    return tuple(header), data

@@ -25,37 +25,29 @@ from pathlib import Path
 
 import pytest
 
+from fjr_rt.pair import NodeProcess, Pair, socketcan_bus
+
 REPO = Path(__file__).resolve().parents[2]
 DBC = REPO / "fjr_rt" / "data" / "fjr.dbc"
 IN_GUEST = os.environ.get("FJR_VCAN_GUEST") == "1"
 WHERE = "QEMU guest" if IN_GUEST else "host"
 CASE = 1
 LOCKSTEP_DURATION = 0.5  # s of simulated time
-MODULES = {"emulator": "fjr_rt.cli.emulator", "controller": "fjr_rt.cli.controller"}
 # DBC message name -> 11-bit id (fjr_rt/data/fjr.dbc)
 FRAME_IDS = {"SYNC": 0x080, "EMCY_CONTROLLER": 0x081, "EMCY_EMULATOR": 0x082, "FB_ENC1": 0x181,
              "FB_ENC2": 0x182, "FB_DRIVE": 0x183, "CMD": 0x201, "HEARTBEAT_CONTROLLER": 0x701,
              "HEARTBEAT_EMULATOR": 0x702}
 
 
-# -- processes -----------------------------------------------------------------------------
+# -- processes (started by fjr_rt.pair's harness) -------------------------------------------
 @dataclasses.dataclass
 class Node:
-    role: str
-    out: Path
-    log: Path
-    popen: subprocess.Popen
-    started: float
-    t_wall: float
+    """A process started by the harness, in a session of its own (killed with its group)."""
 
-    def alive(self) -> bool:
-        return self.popen.poll() is None
+    node: NodeProcess
 
-    def stderr(self) -> str:
-        try:
-            return self.log.read_text(errors="replace")
-        except OSError:
-            return ""
+    def __getattr__(self, name: str):  # role, out, popen, started, t_wall, alive, kill, ...
+        return getattr(self.node, name)
 
     def tail(self, n: int = 3000) -> str:
         if self.alive() and IN_GUEST:
@@ -69,17 +61,6 @@ class Node:
         return (f"--- {self.role} (status {self.popen.poll()}; events, s after the start: {events}) "
                 f"output (tail) ---\n{self.stderr()[-n:]}")
 
-    def events(self) -> list[dict]:
-        from fjr_rt.runtime.recorder import read_events
-
-        return read_events(self.out / "events.jsonl")
-
-    def event(self, kind: str, **match) -> dict | None:
-        for e in self.events():
-            if e.get("event") == kind and all(e.get(k) == v for k, v in match.items()):
-                return e
-        return None
-
     def summary(self) -> dict:
         return json.loads((self.out / "summary.json").read_text())
 
@@ -90,31 +71,14 @@ class Node:
             self.kill()
             pytest.fail(f"{self.role} did not exit within {timeout:.0f} s\n{self.tail()}", pytrace=False)
 
-    def kill(self) -> None:
-        if self.alive():
-            try:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            self.popen.wait()
-
 
 def start_node(role: str, base: Path, channel: str, mode: str, configs=(), duration=None) -> Node:
-    out = base / role
-    log = base / f"{role}.stderr"
-    cmd = [sys.executable, "-m", MODULES[role], "--interface", "socketcan", "--channel", channel,
-           "--mode", mode, "--case", str(CASE), "--out", str(out), "--no-rt"]
-    for c in configs:
-        cmd += ["--config", str(c)]
+    args = [a for c in configs for a in ("--config", str(c))]
     if duration is not None:
-        cmd += ["--duration", str(duration)]
-    env = dict(os.environ)
-    env.pop("PYTHONWARNINGS", None)
-    env["PYTHONFAULTHANDLER"] = "1"
-    with open(log, "w") as f:
-        p = subprocess.Popen(cmd, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=f,
-                             stderr=subprocess.STDOUT, start_new_session=True)
-    return Node(role, out, log, p, time.monotonic(), time.time())
+        args += ["--duration", str(duration)]
+    pair = Pair(base, socketcan_bus(channel), mode=mode, case=CASE, args=[*args, "--no-rt"],
+                env={"PYTHONWARNINGS": None, "PYTHONFAULTHANDLER": "1"}, new_session=True)
+    return Node(pair.start(role))
 
 
 def wait_until(pred, timeout: float, what: str, nodes=(), poll: float = 0.1):
