@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: all setup run sim test test-vcan bench reliability soak tune compare reproduce clean
+.PHONY: all setup run sim lint test test-vcan mutate bench reliability soak tune compare reproduce clean
 
 all: test
 
@@ -24,7 +24,11 @@ run: $(STAMP)
 sim: $(STAMP)
 	$(BIN)/fjr-sim --case 1 --out runs/case1
 
-test: $(STAMP)
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint
 	$(BIN)/python -m pytest -q
 
 test-vcan: $(STAMP)

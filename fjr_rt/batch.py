@@ -25,23 +25,36 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numba import prange
 
 from plant_emulator.numba_cache import cached_njit
-
 from plant_emulator.params import (
-    LINK_PARAMETERS, MOTOR_PARAMETERS, N_STATES, PlantParams, pack_plant,
+    LINK_PARAMETERS,
+    MOTOR_PARAMETERS,
+    N_STATES,
+    PlantParams,
+    pack_plant,
 )
 
 from .config import Config, ConfigError
 from .kinds import PARAMS
 from .sim import (
-    DIVERGED_COST, N_STATS, N_TRACE, ST_MAX_E1, ST_MAX_E2, ST_MEAN_DU, ST_MEAN_U2, ST_SAT,
-    closed_loop_core, kernel_args, pack_controller,
+    DIVERGED_COST,
+    N_STATS,
+    N_TRACE,
+    ST_MAX_E1,
+    ST_MAX_E2,
+    ST_MEAN_DU,
+    ST_MEAN_U2,
+    ST_SAT,
+    closed_loop_core,
+    kernel_args,
+    pack_controller,
 )
 
 #: tunable controller parameter -> (index in the controller vector, config path); from fjr_rt.kinds
@@ -143,16 +156,16 @@ def controller_rows(cfg: Config, names: Sequence[str], X: np.ndarray) -> np.ndar
     return cps
 
 
-def with_params(cfg: Config, names: Sequence[str], x: Sequence[float]) -> Config:
+def with_params(cfg: Config, names: Sequence[str], x: Sequence[float] | np.ndarray) -> Config:
     """``cfg`` with the named controller parameters set to ``x`` (the config-level equivalent)."""
     _indices(names)
     c = cfg.controller
     for name, value in zip(names, x, strict=True):
         path = PARAMETERS[name][1]
         if len(path) == 2:
-            c = dataclasses.replace(c, gains=dataclasses.replace(c.gains, **{path[1]: float(value)}))
+            c = dataclasses.replace(c, gains=dataclasses.replace(c.gains, **{path[1]: float(value)}))  # type: ignore[arg-type]
         else:
-            c = dataclasses.replace(c, **{path[0]: float(value)})
+            c = dataclasses.replace(c, **{path[0]: float(value)})  # type: ignore[arg-type]
     return dataclasses.replace(cfg, controller=c)
 
 
@@ -161,7 +174,7 @@ def params_of(cfg: Config, names: Sequence[str]) -> dict[str, float]:
     _indices(names)
     out = {}
     for name in names:
-        obj = cfg.controller
+        obj: Any = cfg.controller
         for part in PARAMETERS[name][1]:
             obj = getattr(obj, part)
         out[name] = float(obj)

@@ -17,17 +17,34 @@ import dataclasses
 import json
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import yaml
 
 from .batch import (
-    COSTS, M_CF, M_DIVERGED, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, M_SAT, MC_PARAMETERS, PARAMETERS,
-    cost_from_metrics, cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
-    params_of, sequential_metrics, weights_from, with_params,
+    COSTS,
+    M_CF,
+    M_DIVERGED,
+    M_MAX_E1,
+    M_MAX_E2,
+    M_MEAN_DU,
+    M_MEAN_U2,
+    M_SAT,
+    MC_PARAMETERS,
+    PARAMETERS,
+    cost_of_params,
+    draw_factors,
+    effort_cost,
+    factor_columns,
+    montecarlo,
+    params_of,
+    sequential_metrics,
+    weights_from,
+    with_params,
 )
 from .config import CONFIG_DIR, Config, ConfigError, deep_merge, load_config, read_yaml
 from .kinds import KIND_NAMES, reported_parameters
@@ -352,7 +369,7 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
                 "cf_ratio": row["cf"] / nominal["cf"] if nominal["cf"] > 0 else math.inf,
                 "max_error_increase": max(row["max_abs_error"]) - max(nominal["max_abs_error"]),
             }
-    result = {
+    result: dict[str, Any] = {
         "weights": {"w_u2": settings.weights[0], "w_du": settings.weights[1]},
         "case1_gains": settings.case1_gains,
         "duration": duration,
@@ -485,7 +502,7 @@ def run_montecarlo(entries: Sequence[Entry], settings: CompareSettings, out: Pat
         cf = res.cf[ok]
         me = res.max_error[ok]
         samples[entry.label] = (cf, me)
-        stats = {
+        stats: dict[str, Any] = {
             "entry": entry.label, "gains_file": _rel(entry.gains), "kind": cfg.controller.kind,
             "draws": int(draws), "unstable": int(res.diverged.sum()),
             "unstable_fraction": float(res.diverged.mean()),

@@ -16,15 +16,21 @@ import math
 import re
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
 from plant_emulator.params import (
-    Envelope, LinkParams, MotorParams, PlantParams, TorqueDisturbance, VoltagePulse,
-    MOTOR_PARAMETERS, LINK_PARAMETERS,
+    LINK_PARAMETERS,
+    MOTOR_PARAMETERS,
+    Envelope,
+    LinkParams,
+    MotorParams,
+    PlantParams,
+    VoltagePulse,
 )
 
 from .kinds import KIND_NAMES
@@ -111,7 +117,7 @@ NONNEGATIVE = {(MotorParams, "B"), (VoltagePulse, "delay"), (VoltagePulse, "widt
                (ControllerConfig, "derivative_cutoff_hz"), (ControllerConfig, "inner_derivative_cutoff_hz"),
                (Gains, "kp"), (Gains, "kd"), (Gains, "ki"), (ControllerConfig, "l_nominal"),
                (ControllerConfig, "r_nominal"), (ControllerConfig, "fbl_alpha")}
-CHOICES = {(ControllerConfig, "kind"): KIND_NAMES}
+CHOICES: dict[tuple[type, str], tuple[str, ...]] = {(ControllerConfig, "kind"): KIND_NAMES}
 
 
 # ---- YAML ----------------------------------------------------------------------------
@@ -204,7 +210,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             _fail(path, f"expected a mapping, got {type(value).__name__}")
-        return build(tp, value, path)
+        return build(typing.cast(type, tp), value, path)
     if origin in (typing.Union, types.UnionType):
         errors = []
         for option in args:
@@ -313,7 +319,7 @@ def deep_merge(base: dict, overlay: Mapping) -> dict:
 RENAMED_KEYS = {"simulation": {"reference": "trajectory"}}
 
 
-def _renamed(data: Mapping[str, Any]) -> Mapping[str, Any]:
+def _renamed(data: Mapping[str, Any]) -> dict[str, Any]:
     """``data`` with old key names (:data:`RENAMED_KEYS`) replaced by the new ones."""
     out = dict(data)
     for section, renames in RENAMED_KEYS.items():

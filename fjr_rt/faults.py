@@ -329,8 +329,9 @@ class FaultInjectingBus(can.BusABC):
         for d in DIRECTIONS:
             if self._held[d]:
                 t = min(t, self._held[d][0][0])
-            if self._reorder[d] is not None:
-                t = min(t, self._reorder[d][0])
+            held = self._reorder[d]
+            if held is not None:
+                t = min(t, held[0])
         return t
 
     def _pending_tx(self) -> list[can.Message]:

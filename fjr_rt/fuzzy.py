@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from plant_emulator.numba_cache import cached_njit
 
 N_RULES = 9

@@ -50,7 +50,8 @@ def format_summary(s: Summary, title: str = "") -> str:
         f"  max |E|           joint 1 {s.max_abs_error[0]:9.4f} rad   joint 2 {s.max_abs_error[1]:9.4f} rad",
         f"  CF                {s.cost:9.5f} rad^2" + ("   (DIVERGED: penalty)" if s.diverged else ""),
         f"  max |u|           motor 1 {s.max_abs_voltage[0]:9.3f} V     motor 2 {s.max_abs_voltage[1]:9.3f} V",
-        f"  saturated         motor 1 {100 * s.saturation_fraction[0]:8.2f} %     motor 2 {100 * s.saturation_fraction[1]:8.2f} %",
+        f"  saturated         motor 1 {100 * s.saturation_fraction[0]:8.2f} %     "
+        f"motor 2 {100 * s.saturation_fraction[1]:8.2f} %",
         f"  chattering TV(u)  motor 1 {s.chattering[0]:9.1f} V/s   motor 2 {s.chattering[1]:9.1f} V/s",
         f"  duration          {s.duration:9.3f} s",
     ]

@@ -21,13 +21,14 @@ import itertools
 import json
 import os
 import random
-from signal import SIGKILL, SIGTERM
 import subprocess
 import sys
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Iterable, Mapping, Sequence
+from signal import SIGKILL, SIGTERM
+from typing import IO, Any
 
 from .runtime.busio import vcan_available
 from .runtime.recorder import read_events, read_trace
@@ -333,7 +334,7 @@ class Pair:
         for p in self.procs.values():
             p.kill()
 
-    def __enter__(self) -> "Pair":
+    def __enter__(self) -> Pair:
         return self
 
     def __exit__(self, *exc: object) -> None:

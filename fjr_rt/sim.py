@@ -12,24 +12,39 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import prange
 
-from plant_emulator.numba_cache import cached_njit
-
 from plant_emulator.dynamics import inside_envelope, rk4_period_work
+from plant_emulator.numba_cache import cached_njit
 from plant_emulator.params import N_STATES, pack_plant
 from plant_emulator.sensors import command_on_bus, measure, quantization_table
 
 from .config import Config
 from .controller import (
-    D_SMALL_DE, D_SMALL_E, D_THETA_MD, N_DIAG, N_STATE_COLS, controller_step_inplace, initial_state,
-    lowpass_coefficient, theta_norm, trajectory,
+    D_SMALL_DE,
+    D_SMALL_E,
+    D_THETA_MD,
+    N_DIAG,
+    N_STATE_COLS,
+    controller_step_inplace,
+    initial_state,
+    lowpass_coefficient,
+    theta_norm,
+    trajectory,
 )
 from .kinds import (
-    C_ALPHA_INNER, C_ALPHA_OUTER, C_KD, C_KI, C_KP, C_TS, C_UMAX, N_CONTROLLER_PARAMS, PARAMS,
+    C_ALPHA_INNER,
+    C_ALPHA_OUTER,
+    C_KD,
+    C_KI,
+    C_KP,
+    C_TS,
+    C_UMAX,
+    N_CONTROLLER_PARAMS,
+    PARAMS,
     kind_code,
 )
 
@@ -61,7 +76,7 @@ def pack_controller(cfg: Config) -> np.ndarray:
     cp = np.zeros(N_CONTROLLER_PARAMS)
     for param in PARAMS:
         if param.path is not None:
-            value = c
+            value: Any = c
             for part in param.path:
                 value = getattr(value, part)
             cp[param.index] = value

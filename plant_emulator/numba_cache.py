@@ -46,7 +46,7 @@ def configure() -> str:
         base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("FJR_NUMBA_CACHE") \
             or str(Path.home() / ".cache" / "fjr" / "numba")
         _directory = os.path.join(base, source_digest())
-        numba.config.CACHE_DIR = _directory
+        numba.config.CACHE_DIR = _directory  # type: ignore[attr-defined]
     return _directory
 
 
@@ -59,4 +59,4 @@ def cached_njit(*args: Any, **options: Any) -> Any:
     """``numba.njit(..., cache=True)`` into :func:`cache_dir`; bare (``@cached_njit``) or with
     options (``@cached_njit(parallel=True)``)."""
     configure()
-    return numba.njit(*args, cache=True, **options)
+    return numba.njit(*args, cache=True, **options)  # type: ignore[call-overload]

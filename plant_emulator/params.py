@@ -85,7 +85,7 @@ class PlantParams:
     #: "zero", "equilibrium" (static equilibrium at theta = 0) or 10 explicit state values
     initial_state: str | tuple[float, ...] = "zero"
 
-    def effective(self) -> "PlantParams":
+    def effective(self) -> PlantParams:
         """The plant actually simulated: ``scale`` applied (and then cleared)."""
         if not self.scale:
             return self
@@ -105,7 +105,7 @@ class PlantParams:
             raise ValueError(f"initial_state: needs {N_STATES} values, got {x.size}")
         return x
 
-    def scaled(self, factors: dict[str, float]) -> "PlantParams":
+    def scaled(self, factors: dict[str, float]) -> PlantParams:
         """Return a copy with the named motor/link parameters multiplied by their factor."""
         motor = {}
         links = {}

@@ -8,7 +8,7 @@ wrapper around the kernel, so a slip in either shows up as a disagreement.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -86,7 +86,7 @@ def integrate_period(params: PlantParams, x: np.ndarray, u_cmd: np.ndarray, t0: 
     bounds = [t0] + pulse_edges(params, t0, t0 + ts) + [t0 + ts]
     for a, b in zip(bounds[:-1], bounds[1:]):
         d = pulse_value(params, 0.5 * (a + b))
-        rhs = make_rhs(params, lambda t, _u=u_sat + d: _u)
+        rhs = make_rhs(params, lambda t, _u=u_sat + d: _u)  # type: ignore[misc]
         sol = solve_ivp(rhs, (a, b), x, method=method, rtol=rtol, atol=atol)
         if not sol.success:
             raise RuntimeError(f"reference solver failed at t={a}: {sol.message}")

@@ -13,14 +13,30 @@ import time
 
 import numpy as np
 import pytest
+from hil_helpers import (  # noqa: F401 (fixtures)
+    NO_SEQ,
+    TS,
+    Peer,
+    bus_overlay,
+    check_record_after_kill,
+    decode,
+    hil_bus,
+    procs,
+    scaled,
+    wait_for,
+)
 
 from fjr_rt.protocol import (
-    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, EMCY_REASONS, FB_DRIVE, FB_ENC1, FB_ENC2,
-    HEARTBEAT_CONTROLLER, HEARTBEAT_EMULATOR, SYNC,
-)
-from hil_helpers import (  # noqa: F401 (fixtures)
-    NO_SEQ, TS, Peer, bus_overlay, check_record_after_kill, decode, hil_bus, procs, scaled,
-    wait_for,
+    CMD,
+    EMCY_CONTROLLER,
+    EMCY_EMULATOR,
+    EMCY_REASONS,
+    FB_DRIVE,
+    FB_ENC1,
+    FB_ENC2,
+    HEARTBEAT_CONTROLLER,
+    HEARTBEAT_EMULATOR,
+    SYNC,
 )
 
 REASON = {v: k for k, v in EMCY_REASONS.items()}

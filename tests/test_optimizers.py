@@ -499,7 +499,7 @@ def test_result_json_roundtrip_and_frozen(opt):
     assert r2.method == r.method and r2.message == r.message
     for k in r.extra:
         np.testing.assert_array_equal(r.extra[k], r2.extra[k])
-    with pytest.raises(Exception):
+    with pytest.raises(Exception):  # noqa: B017 (frozen: whatever the dataclass machinery raises)
         r.fun = 0.0
     with pytest.raises(ValueError):
         r.x[0] = 1.0

@@ -19,6 +19,7 @@ from fjr_rt.hil import compare_with_offline, read_trace, run_hil
 from fjr_rt.pair import private_bus
 from fjr_rt.runtime.recorder import read_events
 
+
 def overlay(path: Path, **bus) -> list[str]:
     path.write_text("bus:\n" + "".join(f"  {k}: {v}\n" for k, v in bus.items()))
     return ["--config", str(path)]
@@ -79,7 +80,7 @@ def test_loss_5pct_realtime_completes_or_fails_safe(tmp_path):
     cfg = overlay(tmp_path / "bus.yaml", watchdog_periods=50)
     res = run_hil(1, "realtime", out, 1.5, bus=private_bus(), quiet=True, extra_args=cfg,
                   controller_args=["--fault", "drop=0.05,seed=2"])
-    ctl, emu = res.controller, res.emulator
+    ctl = res.controller
     assert res.controller_status in (0, 3) and res.emulator_status == 0
     assert ctl["state"] in ("stopping", "fault")
     if ctl["state"] == "fault":

@@ -11,7 +11,6 @@ import json
 import math
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -169,7 +168,7 @@ def test_ctrl_c_keeps_finished_trials_and_resume_completes(tmp_path, console_scr
     assert "finished trial(s) kept" in err and "Traceback" not in err
     assert 1 <= len(kept) < 80
     assert (out / "table2.md").exists()  # reports of the finished trials
-    p = _run(console_script, subprocess_env, *args, "--resume")
+    _run(console_script, subprocess_env, *args, "--resume")
     done = _trials(out)
     assert len(done) == 80
     assert all(done[k] == v for k, v in kept.items())

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-
-import numpy as np
+from typing import Any
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from ..config import ConfigError, load_config
-    from ..hil import read_trace, run_hil
+    from ..hil import compare_with_offline, run_hil
     from ..metrics import Summary, format_summary
     from ..runtime.timing import format_timing
 
@@ -40,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}")
     if "metrics" in ctl:
         m = ctl["metrics"]
-        s = Summary(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()})
+        fields: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()}
+        s = Summary(**fields)
         print(format_summary(s, "  tracking (E from the measured, quantized joint angle):"))
     for name, d in (("controller", ctl), ("emulator", emu)):
         if d.get("timing"):
@@ -50,17 +50,13 @@ def main(argv: list[str] | None = None) -> int:
                   + ", ".join(f"{k} {v}" for k, v in rx.items() if v)
                   + f"; state {d.get('state')}" + (f" ({d['fault_reason']})" if d.get("fault_reason") else ""))
     if args.mode == "lockstep" and not args.no_check and res.ok:
-        from ..sim import simulate
-
         import dataclasses
+
+        from ..sim import simulate
 
         if args.duration:  # the offline run over the same horizon as the HIL run
             cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=args.duration))
         tr = simulate(cfg)
-        cols, c = read_trace(res.out / "controller" / "trace.csv")
-        ecols, e = read_trace(res.out / "emulator" / "trace.csv")
-        from ..hil import compare_with_offline
-
         n, dth, du, dTh = compare_with_offline(res.out, tr)
         print(f"  lock-step vs fjr-sim over {n} cycles: max |dtheta| {dth:.3g} rad, max |du| {du:.3g} V, "
               f"max |d||Theta||| {dTh:.3g}" + ("  (bit for bit)" if dth == du == dTh == 0 else ""))

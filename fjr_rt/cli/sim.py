@@ -31,8 +31,8 @@ def main(argv: list[str] | None = None) -> int:
         from ..runtime.options import runtime_options
 
         runtime_options(cfg)  # a config shared with the HIL processes is checked whole
-        from ..sim import simulate, summarize_trace, write_trace
         from ..metrics import format_summary
+        from ..sim import simulate, summarize_trace, write_trace
 
         out = Path(args.out or f"runs/case{args.case}")
         t0 = time.perf_counter()

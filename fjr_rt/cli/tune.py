@@ -107,7 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         from ..tuning.report import table2_markdown, write_reports
         from ..tuning.study import (
-            ALGORITHMS, DaskObjective, LocalObjective, Study, StudyError, load_results,
+            ALGORITHMS,
+            DaskObjective,
+            LocalObjective,
+            Study,
+            StudyError,
+            load_results,
             study_config,
         )
 
@@ -140,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         if progress is not None:
             progress.set_trial_counts({a: settings.trials for a in algos})
 
+        objective: DaskObjective | LocalObjective
         if args.cluster:
             try:
                 objective = DaskObjective(cfg, args.cluster)
@@ -147,10 +153,11 @@ def main(argv: list[str] | None = None) -> int:
                 return _err(str(exc))
             where = f"dask scheduler {args.cluster}"
         else:
-            objective = LocalObjective(cfg, args.workers)
-            where = f"{objective.threads} numba thread(s)"
-            if objective.requested > objective.threads:
-                where += f" (asked for {objective.requested}; this machine has {objective.threads})"
+            local = LocalObjective(cfg, args.workers)
+            objective = local
+            where = f"{local.threads} numba thread(s)"
+            if local.requested > local.threads:
+                where += f" (asked for {local.requested}; this machine has {local.threads})"
         print(f"fjr-tune: {', '.join(a.upper() for a in algos)} x {settings.trials} trials, "
               f"seed {settings.seed}, horizon {cfg.simulation.duration:g} s, "
               f"{settings.pso.particles} particles x {settings.pso.iterations} iterations, "

@@ -103,7 +103,7 @@ def table(period: float = DEFAULT_PERIOD, bitrate: float = DEFAULT_BITRATE,
         dlcs = _dlcs(names, db)
         load = bus_load(dlcs, period, bitrate)
         plain = bus_load(dlcs, period, bitrate, stuffing=False)
-        with_hb = bus_load(list(dlcs) + hb, period, bitrate)
+        with_hb = bus_load([*dlcs, *hb], period, bitrate)
         fastest = fastest_period(dlcs, bitrate, budget)
         ok = "ok" if load <= budget else "over budget"
         rows.append(

@@ -33,8 +33,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from .dbc_gen import COUNTER_SIGNAL, CRC_SIGNAL
 from .e2e import CRC8_TABLE, data_id_crc_seed
@@ -171,7 +172,7 @@ class MessageCodec:
             nan_raw = min(max(0, s.raw_min), s.raw_max)
             # Clamp the physical value, then round half away from zero (sensors.quantize).
             enc.append(f"    if {v} != {v}: {r} = {nan_raw}")
-            enc.append(f"    else:")
+            enc.append("    else:")
             enc.append(f"        if {v} > {s.maximum!r}: {v} = {s.maximum!r}")
             enc.append(f"        elif {v} < {s.minimum!r}: {v} = {s.minimum!r}")
             if s.is_integer:

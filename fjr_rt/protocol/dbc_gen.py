@@ -98,6 +98,8 @@ class SignalDef:
     choices: dict[int, str] | None = None
 
     def range(self) -> tuple[float, float]:
+        lo: float
+        hi: float
         if self.signed:
             lo, hi = -(1 << (self.length - 1)), (1 << (self.length - 1)) - 1
         else:
@@ -266,7 +268,9 @@ def _check(msgs: tuple[MessageDef, ...]) -> None:
         assert m.frame_id < 0x800 and m.frame_id not in ids, m.name
         assert m.data_id not in data_ids and 0 <= m.data_id <= 0xFFFF, m.name
         assert m.name not in names
-        ids.add(m.frame_id), data_ids.add(m.data_id), names.add(m.name)
+        ids.add(m.frame_id)
+        data_ids.add(m.data_id)
+        names.add(m.name)
         used = 0
         for s in m.signals:
             mask = ((1 << s.length) - 1) << s.start

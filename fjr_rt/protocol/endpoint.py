@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import importlib.resources
 from collections import Counter
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import can
 import cantools
@@ -30,8 +31,11 @@ def load_database(path: str | Path | None = None) -> cantools.database.can.Datab
     """Load the protocol's cantools database; default: the packaged ``fjr.dbc``."""
     if path is None:
         text = (importlib.resources.files("fjr_rt") / "data" / "fjr.dbc").read_text("utf-8")
-        return cantools.database.load_string(text, database_format="dbc")
-    return cantools.database.load_file(str(path), database_format="dbc")
+        db = cantools.database.load_string(text, database_format="dbc")
+    else:
+        db = cantools.database.load_file(str(path), database_format="dbc")
+    assert isinstance(db, cantools.database.can.Database)
+    return db
 
 
 class Protocol:

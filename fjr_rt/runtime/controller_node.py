@@ -24,14 +24,30 @@ from plant_emulator.sensors import command_on_bus, quantization_table
 
 from ..config import Config
 from ..controller import (
-    D_SMALL_DE, D_SMALL_E, D_THETA_MD, N_DIAG, controller_step_inplace, initial_state, theta_norm,
+    D_SMALL_DE,
+    D_SMALL_E,
+    D_THETA_MD,
+    N_DIAG,
+    controller_step_inplace,
+    initial_state,
+    theta_norm,
     trajectory,
 )
 from ..kinds import kind_code
 from ..metrics import summarize
 from ..protocol import (
-    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR, NO_SEQ, SEQ_MOD, SYNC, EMCY_REASONS,
+    CMD,
+    EMCY_CONTROLLER,
+    EMCY_EMULATOR,
+    EMCY_REASONS,
+    FB_DRIVE,
+    FB_ENC1,
+    FB_ENC2,
+    HEARTBEAT_CONTROLLER,
+    HEARTBEAT_EMULATOR,
+    NO_SEQ,
+    SEQ_MOD,
+    SYNC,
 )
 from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
@@ -74,7 +90,7 @@ class ControllerNode(BusNode):
         self.theta_d = np.zeros(2)
         self.peer = PeerTracker()
         # newest feedback: values and arrival (monotonic s); a set is complete on FB_DRIVE
-        self._enc = {FB_ENC1: None, FB_ENC2: None}
+        self._enc: dict[str, tuple[float, float] | None] = {FB_ENC1: None, FB_ENC2: None}
         self.fb_time = -math.inf  # arrival of the newest complete feedback set
         self.fb_echo = -1
         self.fb_sets = 0
@@ -111,7 +127,7 @@ class ControllerNode(BusNode):
 
     # -- frames --------------------------------------------------------------------
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
-        if name is None:
+        if name is None or values is None:
             return
         if name == FB_DRIVE:
             i1, i2, f1, f2, ie = self._i_drive
@@ -155,7 +171,7 @@ class ControllerNode(BusNode):
             return
         err, _counter, values = self._hb_decode(msg.data)
         i_nonce = self._i_hb[0]
-        if not err and values[i_nonce] != self.peer.nonce:
+        if not err and values is not None and values[i_nonce] != self.peer.nonce:
             self.fault("peer_restarted", detail=values[i_nonce], why="new session nonce (counter out of sequence)")
 
     # -- control -------------------------------------------------------------------

@@ -11,6 +11,10 @@ from pathlib import Path
 from ..config import ConfigError, load_config
 from ..protocol.busload import bus_load
 from .busio import add_bus_arguments, bus_config, describe, open_bus
+from .controller_node import TRACE_COLUMNS as CONTROLLER_COLUMNS
+from .controller_node import ControllerNode
+from .emulator_node import TRACE_COLUMNS as EMULATOR_COLUMNS
+from .emulator_node import EmulatorNode
 from .options import runtime_options
 from .recorder import RunRecorder
 from .timing import setup_realtime
@@ -18,7 +22,7 @@ from .timing import setup_realtime
 
 def _busload_line() -> str:
     try:
-        from ..protocol import REALTIME_SET, LOCKSTEP_SET, Protocol
+        from ..protocol import LOCKSTEP_SET, REALTIME_SET, Protocol
 
         proto = Protocol()
         rt = bus_load([proto.codecs[n].length for n in REALTIME_SET], 0.001, 1_000_000)
@@ -84,11 +88,8 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
     out = Path(args.out or f"runs/{role}-{time.strftime('%Y%m%d-%H%M%S')}")
     rec = RunRecorder(out, _columns(role), channel=str(bcfg.get("channel", "can0")))
     rec.event("config", bus=describe(bcfg), case=args.case, mode=args.mode, pid=os.getpid())
-    if role == "controller":
-        from .controller_node import ControllerNode as Node
-    else:
-        from .emulator_node import EmulatorNode as Node
-    node = Node(bus, rec, cfg, opts, args.mode, args.duration)
+    node_class = ControllerNode if role == "controller" else EmulatorNode
+    node = node_class(bus, rec, cfg, opts, args.mode, args.duration)
     node.install_signal_handlers()
     if args.mode == "realtime" and not args.no_rt:
         granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
@@ -114,9 +115,5 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
     return status
 
 
-def _columns(role: str):
-    if role == "controller":
-        from .controller_node import TRACE_COLUMNS
-    else:
-        from .emulator_node import TRACE_COLUMNS
-    return TRACE_COLUMNS
+def _columns(role: str) -> tuple[str, ...]:
+    return CONTROLLER_COLUMNS if role == "controller" else EMULATOR_COLUMNS

@@ -12,11 +12,11 @@ After a kill the files are complete up to the last flush; after a clean stop, co
 from __future__ import annotations
 
 import json
-import os
 import re
 import time
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import can
 import numpy as np

@@ -27,7 +27,7 @@ hang; pass ``mp_context="forkserver"`` (or ``"spawn"``) in that case.
 from __future__ import annotations
 
 import os
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -122,8 +122,8 @@ class ProcessPoolBackend(_Backend):
 
     def _ensure(self):
         if self._executor is None:
-            from concurrent.futures import ProcessPoolExecutor
             import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
 
             ctx = self._mp_context
             if isinstance(ctx, str):
@@ -206,6 +206,7 @@ class DaskBackend(_Backend):
     @property
     def workers(self) -> int:
         self._ensure()
+        assert self.n_chunks is not None  # set by _ensure()
         return int(self.n_chunks)
 
     def __enter__(self):

@@ -18,7 +18,7 @@ over with their known cost and are not re-evaluated.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import TextIO
+from typing import Any, TextIO
 
 __all__ = ["Progress", "format_duration"]
 
@@ -45,12 +45,12 @@ class Progress:
         self.clock = clock
         self.total_evals = 0
         self.done_evals = 0
-        self.trials_total = {}
-        self.best = {}
+        self.trials_total: dict[str, int] = {}
+        self.best: dict[str, Any] = {}
         self._width = 0
         self._last_draw = -math.inf
-        self._t0 = None
-        self._trial = None
+        self._t0: float | None = None
+        self._trial: dict[str, Any] | None = None
 
     # -- study events -------------------------------------------------------------------
     def start(self, plan) -> None:
@@ -62,7 +62,7 @@ class Progress:
         if not plan:
             self._write_line("nothing to run: every requested trial is already finished")
             return
-        counts = {}
+        counts: dict[str, int] = {}
         for a, _, _ in plan:
             counts[a] = counts.get(a, 0) + 1
         what = ", ".join(f"{n} {a.upper()} trial(s)" for a, n in counts.items())

@@ -16,7 +16,7 @@ evaluation per iteration), unless the callback stops the run early.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -238,7 +238,9 @@ def minimize_pso(
     initial_x, initial_f = gbest_x.copy(), gbest_f
 
     hist = _History(d)
-    w_hist, c1_hist, c2_hist = [], [], []
+    w_hist: list[float] = []
+    c1_hist: list[float] = []
+    c2_hist: list[float] = []
 
     def build(nit, message, success):
         return OptimizeResult(

@@ -6,8 +6,8 @@ All functions take the trial records of ``results.json`` (see
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -175,7 +175,7 @@ def gains_figure(trials: Sequence[dict], path: Path) -> Path:
             continue
         shown.append(f"{ALGO_LABEL[algo]} trial {t['trial']} (CF {t['best_cf']:.4g})")
         h = np.asarray(t["history_gains"], dtype=float)
-        for j, name in enumerate(("kp", "kd", "ki")):
+        for j in range(3):  # kp, kd, ki
             axes[j].plot(np.arange(h.shape[0]), h[:, j], color=ALGO_COLOR[algo], ls=ls,
                          label=f"{ALGO_LABEL[algo]} best trial {t['trial']}")
     for j, name in enumerate(("kp", "kd", "ki")):
@@ -230,6 +230,7 @@ def write_reports(doc: dict, out: Path) -> list[Path]:
     paths.append(convergence_figure(trials, out / "fig7_convergence.png"))
     paths.append(gains_figure(trials, out / "fig8_gains.png"))
     main = best_trial(trials, "pso") or best_trial(trials, "ga")
+    assert main is not None  # at least one finished trial (checked above)
     p = out / "best_gains.yaml"
     atomic_write_text(p, best_gains_yaml(main, horizon=horizon, study_seed=seed, command=command))
     paths.append(p)

@@ -51,9 +51,10 @@ import math
 import os
 import platform
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -386,7 +387,7 @@ def _differences(old: dict, new: dict, limit: int = 3) -> str:
 def _numba_threads_available() -> int:
     import numba
 
-    return int(numba.config.NUMBA_NUM_THREADS)
+    return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 
 
 class LocalObjective:
@@ -549,7 +550,7 @@ class Study:
         try:
             old = json.loads(self.results_path.read_text())
         except (OSError, ValueError) as exc:
-            raise StudyError(f"{self.results_path}: unreadable ({exc}); remove it or use another --out")
+            raise StudyError(f"{self.results_path}: unreadable ({exc}); remove it or use another --out") from None
         if not resume:
             if force or not old.get("trials"):
                 return 0

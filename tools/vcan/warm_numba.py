@@ -28,11 +28,13 @@ def main() -> int:
     import can
 
     from fjr_rt.config import load_config
-    from fjr_rt.runtime.controller_node import TRACE_COLUMNS as CTL_COLUMNS, ControllerNode
+    from fjr_rt.runtime.controller_node import TRACE_COLUMNS as CTL_COLUMNS
+    from fjr_rt.runtime.controller_node import ControllerNode
+    from fjr_rt.runtime.emulator_node import TRACE_COLUMNS as EMU_COLUMNS
+    from fjr_rt.runtime.emulator_node import EmulatorNode
     from fjr_rt.runtime.options import runtime_options
     from fjr_rt.runtime.recorder import RunRecorder
     from fjr_rt.sim import simulate
-    from fjr_rt.runtime.emulator_node import TRACE_COLUMNS as EMU_COLUMNS, EmulatorNode
 
     cfg = load_config(case=1)
     opts = runtime_options(cfg)
