@@ -34,27 +34,14 @@ from numba import prange
 
 from plant_emulator.numba_cache import cached_njit
 from plant_emulator.params import (
-    LINK_PARAMETERS,
-    MOTOR_PARAMETERS,
-    N_STATES,
-    PlantParams,
-    pack_plant,
+    LINK_PARAMETERS, MOTOR_PARAMETERS, N_STATES, PlantParams, pack_plant,
 )
 
 from .config import Config, ConfigError
 from .kinds import PARAMS
 from .sim import (
-    DIVERGED_COST,
-    N_STATS,
-    N_TRACE,
-    ST_MAX_E1,
-    ST_MAX_E2,
-    ST_MEAN_DU,
-    ST_MEAN_U2,
-    ST_SAT,
-    closed_loop_core,
-    kernel_args,
-    pack_controller,
+    DIVERGED_COST, N_STATS, N_TRACE, ST_MAX_E1, ST_MAX_E2, ST_MEAN_DU, ST_MEAN_U2, ST_SAT,
+    closed_loop_core, kernel_args, pack_controller,
 )
 
 #: tunable controller parameter -> (index in the controller vector, config path); from fjr_rt.kinds

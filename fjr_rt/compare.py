@@ -17,34 +17,18 @@ import dataclasses
 import json
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import yaml
 
 from .batch import (
-    COSTS,
-    M_CF,
-    M_DIVERGED,
-    M_MAX_E1,
-    M_MAX_E2,
-    M_MEAN_DU,
-    M_MEAN_U2,
-    M_SAT,
-    MC_PARAMETERS,
-    PARAMETERS,
-    cost_of_params,
-    draw_factors,
-    effort_cost,
-    factor_columns,
-    montecarlo,
-    params_of,
-    sequential_metrics,
-    weights_from,
-    with_params,
+    COSTS, M_CF, M_DIVERGED, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, M_SAT, MC_PARAMETERS, PARAMETERS,
+    cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
+    params_of, sequential_metrics, weights_from, with_params,
 )
 from .config import CONFIG_DIR, Config, ConfigError, deep_merge, load_config, read_yaml
 from .kinds import KIND_NAMES, reported_parameters

@@ -16,21 +16,16 @@ import math
 import re
 import types
 import typing
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from collections.abc import Mapping
 
 import yaml
 
 from plant_emulator.params import (
-    LINK_PARAMETERS,
-    MOTOR_PARAMETERS,
-    Envelope,
-    LinkParams,
-    MotorParams,
-    PlantParams,
-    VoltagePulse,
+    Envelope, LinkParams, MotorParams, PlantParams, VoltagePulse,
+    MOTOR_PARAMETERS, LINK_PARAMETERS,
 )
 
 from .kinds import KIND_NAMES

@@ -24,30 +24,12 @@ import numpy as np
 from plant_emulator.numba_cache import cached_njit
 
 from .fuzzy import N_RULES, firing_strengths
-
 # the kinds and the parameter vector layout are defined once, in fjr_rt.kinds (re-exported here:
 # the kernels read them as compile-time globals)
 from .kinds import (  # noqa: F401
-    C_ALPHA_INNER,
-    C_ALPHA_OUTER,
-    C_FBL_ALPHA,
-    C_GAMMA1,
-    C_INNER_KD,
-    C_INNER_KP,
-    C_KB,
-    C_KD,
-    C_KI,
-    C_KP,
-    C_L_NOM,
-    C_R_NOM,
-    C_SIGMA,
-    C_TS,
-    C_UMAX,
-    CONTROLLER_KINDS,
-    KIND_AFC,
-    KIND_CASCADE_PD,
-    KIND_FBL,
-    N_CONTROLLER_PARAMS,
+    C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
+    C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, KIND_AFC, KIND_CASCADE_PD,
+    KIND_FBL, N_CONTROLLER_PARAMS,
 )
 
 # ---- state layout, per joint row -----------------------------------------------------

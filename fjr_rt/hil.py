@@ -4,9 +4,9 @@ The processes are started and stopped by the pair harness (:mod:`fjr_rt.pair`)."
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
 

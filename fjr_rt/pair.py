@@ -21,14 +21,14 @@ import itertools
 import json
 import os
 import random
+from signal import SIGKILL, SIGTERM
 import subprocess
 import sys
 import time
-from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from signal import SIGKILL, SIGTERM
 from typing import IO, Any
+from collections.abc import Iterable, Mapping, Sequence
 
 from .runtime.busio import vcan_available
 from .runtime.recorder import read_events, read_trace

@@ -24,27 +24,11 @@ from plant_emulator.sensors import command_on_bus, measure, quantization_table
 
 from .config import Config
 from .controller import (
-    D_SMALL_DE,
-    D_SMALL_E,
-    D_THETA_MD,
-    N_DIAG,
-    N_STATE_COLS,
-    controller_step_inplace,
-    initial_state,
-    lowpass_coefficient,
-    theta_norm,
-    trajectory,
+    D_SMALL_DE, D_SMALL_E, D_THETA_MD, N_DIAG, N_STATE_COLS, controller_step_inplace, initial_state,
+    lowpass_coefficient, theta_norm, trajectory,
 )
 from .kinds import (
-    C_ALPHA_INNER,
-    C_ALPHA_OUTER,
-    C_KD,
-    C_KI,
-    C_KP,
-    C_TS,
-    C_UMAX,
-    N_CONTROLLER_PARAMS,
-    PARAMS,
+    C_ALPHA_INNER, C_ALPHA_OUTER, C_KD, C_KI, C_KP, C_TS, C_UMAX, N_CONTROLLER_PARAMS, PARAMS,
     kind_code,
 )
 

@@ -20,31 +20,10 @@ import numpy as np
 
 from .numba_cache import cached_njit
 from .params import (
+    P_B, P_G, P_GEAR, P_J, P_K, P_KB, P_KM, P_L, P_L1, P_L2, P_M1, P_M2,
+    P_PULSE_AMP, P_PULSE_DELAY, P_PULSE_PERIOD, P_PULSE_WIDTH, P_R,
+    P_TAU_COS, P_TAU_OMEGA, P_TAU_SIN, P_UMAX, P_ENV_THETA, P_ENV_THETA_M, P_ENV_CURRENT,
     N_STATES,
-    P_B,
-    P_ENV_CURRENT,
-    P_ENV_THETA,
-    P_ENV_THETA_M,
-    P_G,
-    P_GEAR,
-    P_J,
-    P_K,
-    P_KB,
-    P_KM,
-    P_L,
-    P_L1,
-    P_L2,
-    P_M1,
-    P_M2,
-    P_PULSE_AMP,
-    P_PULSE_DELAY,
-    P_PULSE_PERIOD,
-    P_PULSE_WIDTH,
-    P_R,
-    P_TAU_COS,
-    P_TAU_OMEGA,
-    P_TAU_SIN,
-    P_UMAX,
 )
 
 

@@ -9,14 +9,7 @@ import pytest
 
 from fjr_rt.config import Config, load_config
 from fjr_rt.controller import (
-    C_KD,
-    C_KI,
-    C_KP,
-    KIND_AFC,
-    N_STATE_COLS,
-    S_THETA,
-    controller_step,
-    initial_state,
+    C_KD, C_KI, C_KP, KIND_AFC, N_STATE_COLS, S_THETA, controller_step, initial_state,
 )
 from fjr_rt.fuzzy import N_RULES, firing_strengths
 from fjr_rt.sim import pack_controller, simulate

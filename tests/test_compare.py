@@ -12,19 +12,9 @@ import numpy as np
 import pytest
 
 from fjr_rt.batch import (
-    DEFAULT_WEIGHTS,
-    M_CF,
-    MC_PARAMETERS,
+    DEFAULT_WEIGHTS, M_CF, MC_PARAMETERS, cost_of_params, draw_factors, effort_cost,
+    evaluate_rows, factor_columns, montecarlo, perturbed_plant, sequential_metrics, with_params,
     controller_rows,
-    cost_of_params,
-    draw_factors,
-    effort_cost,
-    evaluate_rows,
-    factor_columns,
-    montecarlo,
-    perturbed_plant,
-    sequential_metrics,
-    with_params,
 )
 from fjr_rt.config import ConfigError, load_config
 from fjr_rt.sim import simulate

@@ -10,12 +10,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fjr_rt.fuzzy import (
-    N_RULES,
-    RULE_LABELS,
-    firing_strengths,
-    mu_negative,
-    mu_positive,
-    mu_zero,
+    N_RULES, RULE_LABELS, firing_strengths, mu_negative, mu_positive, mu_zero,
 )
 
 SIGMA = 0.5

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from hil_helpers import REPO, TS, Procs, bus_overlay, hil_bus, offline, procs, scaled  # noqa: F401
 
 DURATION = 2.0

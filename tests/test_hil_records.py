@@ -11,9 +11,9 @@ import sys
 import time
 
 import numpy as np
-from hil_helpers import REPO, bus_overlay, check_record_after_kill, decode, hil_bus, procs, scaled  # noqa: F401
 
 from fjr_rt.protocol import FB_DRIVE
+from hil_helpers import REPO, bus_overlay, check_record_after_kill, decode, hil_bus, procs, scaled  # noqa: F401
 
 DBC = REPO / "fjr_rt" / "data" / "fjr.dbc"
 

@@ -9,13 +9,7 @@ import pytest
 from fjr_rt import batch, compare, config
 from fjr_rt.config import Config, ConfigError, ControllerConfig, config_from_mapping
 from fjr_rt.kinds import (
-    C_ALPHA_INNER,
-    C_ALPHA_OUTER,
-    KIND_NAMES,
-    KINDS,
-    N_CONTROLLER_PARAMS,
-    PARAMS,
-    kind_code,
+    C_ALPHA_INNER, C_ALPHA_OUTER, KIND_NAMES, KINDS, N_CONTROLLER_PARAMS, PARAMS, kind_code,
     reported_parameters,
 )
 from fjr_rt.sim import pack_controller

@@ -11,13 +11,7 @@ import pytest
 from fjr_rt.config import SimulationConfig, load_config
 from plant_emulator.dynamics import derivatives, motor_voltage, rk4_period, total_energy
 from plant_emulator.params import (
-    N_STATES,
-    X_IA,
-    X_THETA,
-    PlantParams,
-    equilibrium_voltage,
-    pack_plant,
-    static_equilibrium,
+    N_STATES, X_IA, X_THETA, PlantParams, equilibrium_voltage, pack_plant, static_equilibrium,
 )
 from plant_emulator.reference import integrate_period, make_rhs, matrices
 

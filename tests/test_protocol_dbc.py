@@ -11,16 +11,8 @@ import can
 import pytest
 
 from fjr_rt.protocol import (
-    CMD,
-    FB_DRIVE,
-    FB_ENC1,
-    FB_ENC2,
-    HEARTBEAT_EMULATOR,
-    SYNC,
-    Protocol,
-    default_dbc_path,
-    generate_dbc,
-    load_database,
+    CMD, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_EMULATOR, SYNC, Protocol, default_dbc_path,
+    generate_dbc, load_database,
 )
 from fjr_rt.protocol.table import markdown_table
 from plant_emulator import sensors

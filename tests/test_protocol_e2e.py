@@ -8,15 +8,7 @@ import can
 import pytest
 
 from fjr_rt.protocol import (
-    CMD,
-    FB_ENC1,
-    FB_ENC2,
-    CounterChecker,
-    FrameStatus,
-    Protocol,
-    Receiver,
-    crc8,
-    crc8_e2e,
+    CMD, FB_ENC1, FB_ENC2, CounterChecker, FrameStatus, Protocol, Receiver, crc8, crc8_e2e,
 )
 from fjr_rt.protocol.e2e import CRC8_TABLE, crc8_bitwise
 

@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fjr-hil", description=__doc__)
     ap.add_argument("--case", type=int, choices=(1, 2, 3), default=1)

@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+from collections.abc import Callable
 
 from .dbc_gen import COUNTER_SIGNAL, CRC_SIGNAL
 from .e2e import CRC8_TABLE, data_id_crc_seed

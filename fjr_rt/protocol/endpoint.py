@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import importlib.resources
 from collections import Counter
-from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
+from collections.abc import Callable, Iterable
 
 import can
 import cantools

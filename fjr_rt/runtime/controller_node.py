@@ -24,30 +24,14 @@ from plant_emulator.sensors import command_on_bus, quantization_table
 
 from ..config import Config
 from ..controller import (
-    D_SMALL_DE,
-    D_SMALL_E,
-    D_THETA_MD,
-    N_DIAG,
-    controller_step_inplace,
-    initial_state,
-    theta_norm,
+    D_SMALL_DE, D_SMALL_E, D_THETA_MD, N_DIAG, controller_step_inplace, initial_state, theta_norm,
     trajectory,
 )
 from ..kinds import kind_code
 from ..metrics import summarize
 from ..protocol import (
-    CMD,
-    EMCY_CONTROLLER,
-    EMCY_EMULATOR,
-    EMCY_REASONS,
-    FB_DRIVE,
-    FB_ENC1,
-    FB_ENC2,
-    HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR,
-    NO_SEQ,
-    SEQ_MOD,
-    SYNC,
+    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
+    HEARTBEAT_EMULATOR, NO_SEQ, SEQ_MOD, SYNC, EMCY_REASONS,
 )
 from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker

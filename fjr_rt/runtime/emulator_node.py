@@ -28,17 +28,8 @@ from plant_emulator.sensors import measure, quantization_table
 
 from ..config import Config
 from ..protocol import (
-    CMD,
-    EMCY_CONTROLLER,
-    EMCY_EMULATOR,
-    FB_DRIVE,
-    FB_ENC1,
-    FB_ENC2,
-    HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR,
-    NO_SEQ,
-    SEQ_MOD,
-    SYNC,
+    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
+    HEARTBEAT_EMULATOR, NO_SEQ, SEQ_MOD, SYNC,
 )
 from .node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
 from .options import RuntimeOptions

@@ -14,9 +14,9 @@ from __future__ import annotations
 import json
 import re
 import time
-from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
+from collections.abc import Iterable, Sequence
 
 import can
 import numpy as np

@@ -6,8 +6,8 @@ All functions take the trial records of ``results.json`` (see
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -51,10 +51,10 @@ import math
 import os
 import platform
 import time
-from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
