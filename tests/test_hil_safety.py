@@ -13,30 +13,14 @@ import time
 
 import numpy as np
 import pytest
-from hil_helpers import (  # noqa: F401 (fixtures)
-    NO_SEQ,
-    TS,
-    Peer,
-    bus_overlay,
-    check_record_after_kill,
-    decode,
-    hil_bus,
-    procs,
-    scaled,
-    wait_for,
-)
 
 from fjr_rt.protocol import (
-    CMD,
-    EMCY_CONTROLLER,
-    EMCY_EMULATOR,
-    EMCY_REASONS,
-    FB_DRIVE,
-    FB_ENC1,
-    FB_ENC2,
-    HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR,
-    SYNC,
+    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, EMCY_REASONS, FB_DRIVE, FB_ENC1, FB_ENC2,
+    HEARTBEAT_CONTROLLER, HEARTBEAT_EMULATOR, SYNC,
+)
+from hil_helpers import (  # noqa: F401 (fixtures)
+    NO_SEQ, TS, Peer, bus_overlay, check_record_after_kill, decode, hil_bus, procs, scaled,
+    wait_for,
 )
 
 REASON = {v: k for k, v in EMCY_REASONS.items()}
@@ -232,9 +216,28 @@ def _play_emulator(peer: Peer, duration: float, feedback: bool = True) -> None:
         peer.drain(TS)
 
 
+def _assert_watchdog_held(ctl, periods: int) -> int:
+    """The controller never ran a cycle on feedback older than the watchdog, and faulted at the
+    first cycle that would have (cycles, not wall time: exact on a loaded machine too)."""
+    cols, c = ctl.trace()
+    fb_age = c[:, cols.index("fb_age")]
+    assert len(c) and (fb_age <= periods * TS).all(), fb_age.max()
+    fault = _fault_event(ctl)
+    last = int(c[-1, cols.index("cycle")])
+    assert fault["detail"] > last, (fault, last)
+    why = fault["why"]
+    age_ms = float(why.split(" for ")[1].split(" ms")[0])
+    assert age_ms > periods * TS * 1e3, why
+    return last
+
+
+WATCHDOG = 30  # periods: test-side jitter (the test sends the feedback) stays below it
+
+
 def test_controller_feedback_watchdog_faults(procs, hil_bus, tmp_path):
-    """No fresh valid feedback for 3 periods -> zero commands, EMCY feedback_timeout, exit 3."""
-    cfg = bus_overlay(tmp_path / "bus.yaml", startup_timeout=scaled(60.0))
+    """No fresh valid feedback for the watchdog's periods -> zero commands, EMCY feedback_timeout,
+    exit 3; the fault comes after the feedback stopped, at the first cycle past the watchdog."""
+    cfg = bus_overlay(tmp_path / "bus.yaml", startup_timeout=scaled(60.0), watchdog_periods=WATCHDOG)
     ctl = procs.start("controller", hil_bus, tmp_path / "controller", "realtime", 1, configs=[cfg],
                       duration=30)
     ctl.wait_event("state", new="pre_operational", timeout=60)
@@ -251,11 +254,13 @@ def test_controller_feedback_watchdog_faults(procs, hil_bus, tmp_path):
     assert ctl.wait(30) == 3
     fault = _fault_event(ctl)
     assert fault["reason"] == "feedback_timeout"
+    assert fault["t"] > t_stop, "the watchdog tripped while the feedback was still coming"
     assert ctl.summary()["fault_reason"] == "feedback_timeout"
     t_emcy = _assert_emcy(ctl, EMCY_CONTROLLER, "feedback_timeout")
     _assert_zero_commands_at_end(ctl)
+    _assert_watchdog_held(ctl, WATCHDOG)
     print(f"\ncontroller fault {1e3 * (t_emcy - t_stop):.1f} ms after the feedback stopped "
-          f"(watchdog 3 periods; negative = tripped earlier on test-side jitter)")
+          f"(watchdog {WATCHDOG} periods)")
 
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
@@ -288,6 +293,40 @@ def test_controller_peer_restart_is_not_resumed(procs, hil_bus, tmp_path):
     assert fault["reason"] == "peer_restarted" and fault["detail"] == 0xBBBB0002
     _assert_emcy(ctl, EMCY_CONTROLLER, "peer_restarted")
     _assert_zero_commands_at_end(ctl)
+
+
+def test_controller_faults_on_a_restarted_emulators_first_heartbeat(procs, hil_bus, tmp_path):
+    """A restarted emulator's first heartbeat carries a new nonce with its counter from 0, out
+    of sequence for the receiver: the E2E check rejects it, yet the controller must fault on it
+    (peer_restarted) at once, not one frame later. The test sends that one heartbeat and
+    nothing else of the new session (no feedback, watchdog 100 s): without the hook for
+    out-of-sequence frames (ControllerNode.on_out_of_sequence) no fault would follow."""
+    cfg = bus_overlay(tmp_path / "bus.yaml", startup_timeout=scaled(60.0), watchdog_periods=100_000)
+    ctl = procs.start("controller", hil_bus, tmp_path / "controller", "realtime", 1, configs=[cfg],
+                      duration=30)
+    ctl.wait_event("state", new="pre_operational", timeout=60)
+    peer = Peer(hil_bus, CTL_RX, nonce=0xAAAA0001)
+    try:
+        _play_emulator(peer, 0.3)
+        ctl.wait_event("state", new="operational", timeout=10)
+        # the old session's last heartbeat counter c must make 0 out of sequence: a gap of
+        # 1 or 2 (c = 13, 14) would be accepted as frames lost in between
+        while (peer.hb_seq - 1) % 15 in (13, 14):
+            peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)
+        peer.drain(0.05)
+        peer.restart(0xBBBB0002)
+        t_restart = time.time()
+        peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)  # counter 0, new nonce
+        fault = ctl.wait_event("state", timeout=10, new="fault")
+    finally:
+        peer.close()
+    assert fault["reason"] == "peer_restarted" and fault["detail"] == 0xBBBB0002, fault
+    assert "out of sequence" in fault.get("why", ""), fault
+    assert ctl.wait(30) == 3, ctl.stderr()
+    _assert_emcy(ctl, EMCY_CONTROLLER, "peer_restarted")
+    _assert_zero_commands_at_end(ctl)
+    print(f"\nrestarted emulator: controller fault {1e3 * (fault['t'] - t_restart):.1f} ms after its "
+          "first (out-of-sequence) heartbeat")
 
 
 # -- both processes: signals, kills -----------------------------------------------------
@@ -324,7 +363,14 @@ def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
     assert len(c) == ctl.summary()["cycles_recorded"] > 0
     # the emulator saw the disabled commands: its drive ends disabled, not latched
     es = emu.summary()
-    assert es["latched"] is False or es["latches"] >= 0
+    assert es["latched"] is False and es["latches"] == 0
+    last = decode(emu.frames(), CMD)[-3:]
+    assert len(last) == 3 and all(v["enable1"] == v["enable2"] == 0 and v["u1"] == v["u2"] == 0
+                                  for _t, v in last), last
+    if mode == "realtime":  # it kept running: from the disabled commands on, 0 V with the drive off
+        ecols, e = emu.trace()
+        assert e[-1, ecols.index("enabled")] == 0 and e[-1, ecols.index("latched")] == 0
+        assert e[-1, ecols.index("u1")] == 0 and e[-1, ecols.index("u2")] == 0
 
 
 def test_kill_emulator_controller_faults_fast(procs, hil_bus, tmp_path):
@@ -354,11 +400,13 @@ def test_kill_emulator_controller_faults_fast(procs, hil_bus, tmp_path):
         assert fault["reason"] == "feedback_timeout"
         t_emcy = _assert_emcy(ctl, EMCY_CONTROLLER, "feedback_timeout")
         _assert_zero_commands_at_end(ctl)
+        _assert_watchdog_held(ctl, wd)
         dt_event, dt_emcy = fault["t"] - t_kill, t_emcy - t_kill
         print(f"\nkill -9 emulator -> controller fault event after {dt_event * 1e3:.1f} ms, "
               f"EMCY frame after {dt_emcy * 1e3:.1f} ms with a {wd}-period watchdog (spec: 50 ms); "
               + ("; ".join(results) or "first try"))
-        assert dt_emcy < scaled(1.0), "generous bound on a loaded machine; the spec's is 50 ms"
+        # the spec's 50 ms is held in cycles above; in wall time only a liveness bound
+        assert dt_emcy < scaled(1.0), "the fault came more than 1 s after the kill"
         check_record_after_kill(emu, t_kill)
         return
     pytest.fail("; ".join(results))

@@ -507,13 +507,53 @@ def test_result_json_roundtrip_and_frozen(opt):
     assert r.options["bounds"] == [list(b) for b in GAIN_BOX]
 
 
-def test_ga_elitism_keeps_best_and_budget_matches_pso():
+def test_ga_budget_matches_pso():
     g = minimize_ga(rosenbrock, BOX3, population=20, generations=100, rng=4)
     p = minimize_pso(rosenbrock, BOX3, n_particles=20, iter_max=100, rng=4)
     assert g.nfev == p.nfev == 20 * 101
-    # with elite >= 1 the best so far is in the population, so each generation's
-    # children are bred from it: monotone history and never worse than the start
     assert np.all(np.diff(g.history_fun) <= 0) and g.fun <= g.initial_fun
+
+
+@pytest.mark.parametrize("elite", [0, 1, 3])
+def test_ga_next_population_is_the_elites_plus_the_best_children(elite, monkeypatch):
+    """Step 5 of the GA, observed from outside: the population each tournament draws from (the
+    costs it is given) is the ``elite`` best of the previous population plus the best
+    ``population - elite`` children (the objective's calls give both); with elite >= 1 the
+    best cost ever evaluated is always in it."""
+    import fjr_rt.tuning.ga as ga
+
+    seen: list[np.ndarray] = []
+    real = ga._tournament
+
+    def spy(gen, costs, n_select, k):
+        seen.append(np.array(costs))
+        return real(gen, costs, n_select, k)
+
+    monkeypatch.setattr(ga, "_tournament", spy)
+    calls: list[np.ndarray] = []
+
+    def fun(X):
+        c = rosenbrock(X)
+        calls.append(np.array(c))
+        return c
+
+    n, gens = 10, 12
+    r = minimize_ga(fun, BOX3, population=n, generations=gens, elite=elite, rng=7)
+    assert len(calls) == gens + 1 and len(seen) == gens
+    pop = calls[0]
+    best = pop.min()
+    lost = 0
+    for g in range(1, gens + 1):
+        np.testing.assert_array_equal(np.sort(seen[g - 1]), np.sort(pop), err_msg=f"generation {g}")
+        children = calls[g]
+        pop = np.concatenate([np.sort(pop)[:elite], np.sort(children)[: n - elite]])
+        best = min(best, children.min())
+        lost += pop.min() > best
+        if elite:
+            assert pop.min() == best, f"generation {g}: the best so far left the population"
+    assert r.fun == best
+    if not elite:
+        assert lost > 0  # the check can see a lost best (it happens without elitism)
 
 
 def test_invalid_arguments():

@@ -1,0 +1,164 @@
+"""Every control law (afc, cascade_pd, fbl) and both derivative low-pass filters against an
+independent step-by-step implementation written from the docstrings of fjr_rt.controller
+(SYSTEM.md §3 and law (12)), over a random input sequence: a sign, a coefficient or a state
+update changed anywhere in the compiled step makes u, e, de or theta_md differ."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fjr_rt.config import Config, ControllerConfig, Gains
+from fjr_rt.controller import (
+    D_E, D_SMALL_DE, D_SMALL_E, D_THETA_MD, D_XI, controller_step, initial_state, lowpass_coefficient,
+    theta_norm,
+)
+from fjr_rt.fuzzy import N_RULES
+from fjr_rt.kinds import KIND_NAMES, kind_code
+from fjr_rt.sim import pack_controller
+
+
+def _mu_n(x):
+    return 1.0 if x <= -1 else (1 - 2 * (x + 1) ** 2 if x <= -0.5 else (2 * x * x if x <= 0 else 0.0))
+
+
+def _mu_p(x):
+    return 0.0 if x <= 0 else (2 * x * x if x <= 0.5 else (1 - 2 * (x - 1) ** 2 if x <= 1 else 1.0))
+
+
+def _xi(e, de, sigma):
+    ma = (_mu_n(e), math.exp(-e * e / (2 * sigma * sigma)), _mu_p(e))
+    mb = (_mu_n(de), math.exp(-de * de / (2 * sigma * sigma)), _mu_p(de))
+    w = np.array([ma[a] * mb[b] for a in range(3) for b in range(3)])
+    return w / w.sum()
+
+
+class Law:
+    """One joint of the controller, plainly."""
+
+    def __init__(self, c: ControllerConfig) -> None:
+        self.c = c
+        self.a_out = lowpass_coefficient(c.derivative_cutoff_hz, c.ts)
+        self.a_in = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
+        self.first = True
+        self.E_prev = self.e_prev = self.integral = self.dE_f = self.de_f = 0.0
+        self.ia_prev = self.md_prev = 0.0
+        self.Theta = np.zeros(N_RULES)
+
+    def step(self, theta_d, theta, theta_m, ia):
+        c, ts = self.c, self.c.ts
+        E = theta_d - theta
+        dE = self.a_out * self.dE_f + (1 - self.a_out) * (0.0 if self.first else (E - self.E_prev) / ts)
+        self.dE_f, self.E_prev = dE, E
+        self.integral += ts * E
+        md = c.gains.kp * E + c.gains.kd * dE + c.gains.ki * self.integral
+        e = md - theta_m
+        de = self.a_in * self.de_f + (1 - self.a_in) * (0.0 if self.first else (e - self.e_prev) / ts)
+        self.de_f, self.e_prev = de, e
+        if c.kind == "afc":
+            xi = _xi(e, de, c.sigma)
+            u = float(self.Theta @ xi) + c.kb_nominal * e
+            self.Theta = self.Theta + ts * c.gamma1 * e * xi / c.kb_nominal
+        elif c.kind == "cascade_pd":
+            u = c.inner_kp * e + c.inner_kd * de
+        else:  # fbl, law (12): u = R ia + L dia/dt + Kb (d theta_md/dt + alpha e)
+            dia = 0.0 if self.first else (ia - self.ia_prev) / ts
+            dmd = 0.0 if self.first else (md - self.md_prev) / ts
+            u = c.r_nominal * ia + c.l_nominal * dia + c.kb_nominal * (dmd + c.fbl_alpha * e)
+        self.ia_prev, self.md_prev, self.first = ia, md, False
+        return max(-c.u_max, min(c.u_max, u)), E, e, de, md
+
+
+def _config(kind: str, **kw) -> ControllerConfig:
+    base = dict(kind=kind, gains=Gains(kp=3.0, kd=0.7, ki=2.0), gamma1=150.0, sigma=0.4,
+                inner_kp=2.5, inner_kd=0.03, r_nominal=1.1, l_nominal=0.002, fbl_alpha=40.0, u_max=1e3)
+    base.update(kw)
+    return ControllerConfig(**base)
+
+
+def _inputs(n: int, seed: int):
+    """A smooth-ish random sequence of (theta_d, theta, theta_m, ia) per joint, (n, 4, 2)."""
+    rng = np.random.default_rng(seed)
+    steps = rng.normal(scale=(0.002, 0.002, 0.02, 0.05), size=(n, 2, 4)).cumsum(axis=0)
+    return np.transpose(steps + rng.normal(scale=0.3, size=(1, 2, 4)), (0, 2, 1))
+
+
+def _compare(c: ControllerConfig, n: int = 40, seed: int = 1):
+    cp = pack_controller(dataclasses.replace(Config(), controller=c))
+    kind = kind_code(c.kind)
+    st = initial_state()
+    laws = [Law(c), Law(c)]
+    for k, (theta_d, theta, theta_m, ia) in enumerate(_inputs(n, seed)):
+        u, st, diag = controller_step(kind, st, theta, theta_m, ia, theta_d, cp)
+        for j in range(2):
+            want_u, E, e, de, md = laws[j].step(theta_d[j], theta[j], theta_m[j], ia[j])
+            got = (u[j], diag[j, D_E], diag[j, D_SMALL_E], diag[j, D_SMALL_DE], diag[j, D_THETA_MD])
+            np.testing.assert_allclose(got, (want_u, E, e, de, md), rtol=1e-9, atol=1e-12,
+                                       err_msg=f"{c.kind}, step {k}, joint {j}: u, E, e, de, theta_md")
+            if c.kind == "afc":
+                np.testing.assert_allclose(diag[j, D_XI:], _xi(e, de, c.sigma), rtol=1e-12, atol=1e-15)
+                assert theta_norm(st, j) == pytest.approx(float(np.linalg.norm(laws[j].Theta)), rel=1e-9)
+
+
+@pytest.mark.parametrize("kind", KIND_NAMES)
+def test_law_matches_independent_step(kind):
+    _compare(_config(kind))
+
+
+@pytest.mark.parametrize("kind", KIND_NAMES)
+def test_law_with_both_derivative_filters(kind):
+    _compare(_config(kind, derivative_cutoff_hz=30.0, inner_derivative_cutoff_hz=80.0), seed=2)
+
+
+@pytest.mark.parametrize("kind", KIND_NAMES)
+def test_law_saturates(kind):
+    _compare(_config(kind, u_max=0.05, gains=Gains(kp=30.0, kd=3.0, ki=5.0)), seed=3)
+
+
+def test_fbl_alpha_term_pushes_u_with_the_error():
+    """Law (12): at the first step (no differences) u = R ia + Kb alpha e: more alpha, more u for e > 0."""
+    out = []
+    for alpha in (10.0, 20.0):
+        c = _config("fbl", fbl_alpha=alpha, gains=Gains(kp=1.0, kd=0.0, ki=0.0))
+        cp = pack_controller(dataclasses.replace(Config(), controller=c))
+        theta_d, theta, theta_m, ia = np.array([0.5, -0.5]), np.zeros(2), np.zeros(2), np.array([0.1, 0.2])
+        u, _, diag = controller_step(kind_code("fbl"), initial_state(), theta, theta_m, ia, theta_d, cp)
+        np.testing.assert_allclose(u, c.r_nominal * ia + c.kb_nominal * alpha * diag[:, D_SMALL_E])
+        out.append(u)
+    assert out[1][0] > out[0][0] > 0 and out[1][1] < out[0][1] < 0
+
+
+def test_cascade_kd_term_damps_with_de():
+    """Second step: u = inner_kp e + inner_kd de; e grew, so de > 0 and inner_kd adds to u."""
+    c = _config("cascade_pd", gains=Gains(kp=1.0, kd=0.0, ki=0.0))
+    cp = pack_controller(dataclasses.replace(Config(), controller=c))
+    z = np.zeros(2)
+    _, st, _ = controller_step(kind_code("cascade_pd"), initial_state(), z, z, z, np.array([0.1, 0.1]), cp)
+    u, _, diag = controller_step(kind_code("cascade_pd"), st, z, z, z, np.array([0.2, 0.2]), cp)
+    de = diag[0, D_SMALL_DE]
+    assert de == pytest.approx(0.1 / c.ts)
+    assert u[0] == pytest.approx(c.inner_kp * 0.2 + c.inner_kd * de)
+    assert u[0] > c.inner_kp * 0.2
+
+
+@pytest.mark.parametrize("which", ["outer", "inner"])
+def test_derivative_lowpass_step_response(which):
+    """An error ramp of slope s: the raw difference is 0 at the first step, then s; the filtered
+    one is s (1 - a^k) at step k (first-order low-pass, a = exp(-2 pi fc Ts))."""
+    fc, slope = 50.0, 0.01 / 0.001
+    kw = {"derivative_cutoff_hz": fc} if which == "outer" else {"inner_derivative_cutoff_hz": fc}
+    # outer: theta_md = dE (kp = ki = 0, kd = 1); inner: de of e = theta_md - theta_m, theta_md = E
+    gains = Gains(kp=0.0, kd=1.0, ki=0.0) if which == "outer" else Gains(kp=1.0, kd=0.0, ki=0.0)
+    c = _config("cascade_pd", gains=gains, **kw)
+    cp = pack_controller(dataclasses.replace(Config(), controller=c))
+    a = math.exp(-2 * math.pi * fc * c.ts)
+    st = initial_state()
+    z = np.zeros(2)
+    for k in range(30):
+        theta_d = np.full(2, 0.01 * k)
+        _, st, diag = controller_step(kind_code("cascade_pd"), st, z, z, z, theta_d, cp)
+        got = diag[0, D_THETA_MD] if which == "outer" else diag[0, D_SMALL_DE]
+        assert got == pytest.approx(slope * (1 - a ** k), rel=1e-9, abs=1e-12), k
+    assert 0.3 < a < 0.9  # the filter is neither off nor frozen at this cut-off
