@@ -31,6 +31,9 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest -q
 
+mutate: $(STAMP)
+	nice -n 10 $(BIN)/python tools/mutate.py --out runs/mutate
+
 test-vcan: $(STAMP)
 	tools/vcan/test_vcan.sh
 

@@ -162,3 +162,14 @@ def test_derivative_lowpass_step_response(which):
         got = diag[0, D_THETA_MD] if which == "outer" else diag[0, D_SMALL_DE]
         assert got == pytest.approx(slope * (1 - a ** k), rel=1e-9, abs=1e-12), k
     assert 0.3 < a < 0.9  # the filter is neither off nor frozen at this cut-off
+
+
+@pytest.mark.parametrize("amplitude, half_period", [(1.0, 20.0), (0.7, 3.0)])
+def test_trajectory(amplitude, half_period):
+    """theta_d(t) = A (1 - cos(pi t / T)): 0 at t = 0, A/2 at T/3, A at T/2, 2A at T."""
+    from fjr_rt.controller import trajectory
+
+    T = half_period
+    for t, want in ((0.0, 0.0), (T / 3, amplitude / 2), (T / 2, amplitude), (T, 2 * amplitude),
+                    (0.1, amplitude * (1 - math.cos(math.pi * 0.1 / T)))):
+        assert trajectory(t, amplitude, T) == pytest.approx(want, rel=1e-12, abs=1e-15), t

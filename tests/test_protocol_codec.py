@@ -189,3 +189,30 @@ def test_codec_speed_smoke():
         dec(frame)
     per_frame = (time.perf_counter() - t0) / 20000 / 2
     assert per_frame < 50e-6
+
+
+def test_raw_bounds_against_brute_force():
+    """The raw range of a signal is every raw value whose physical value (raw scale + offset)
+    lies in [minimum, maximum], clipped to the bit range: checked by enumeration, with limits
+    on the grid, one ulp off it and beyond the bits (where float division rounds wrongly)."""
+    from fjr_rt.protocol.codec import _raw_bounds
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(4000):
+        signed, length = bool(rng.integers(2)), int(rng.integers(2, 9))
+        scale = float(rng.choice([0.1, 0.25, 1 / 3, 0.5, 1.0, 2.0, 0.3, 0.007]))
+        offset = float(rng.choice([0.0, -1.5, 0.7, 3.0]))
+        lo_bits, hi_bits = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed else (0, (1 << length) - 1)
+
+        def pick():
+            v = int(rng.integers(lo_bits - 3, hi_bits + 4)) * scale + offset
+            return [v, np.nextafter(v, np.inf), np.nextafter(v, -np.inf)][int(rng.integers(3))]
+
+        minimum, maximum = sorted((pick(), pick()))
+        grid = [r for r in range(lo_bits, hi_bits + 1) if minimum <= r * scale + offset <= maximum]
+        if grid:
+            assert _raw_bounds(signed, length, scale, offset, minimum, maximum) == (grid[0], grid[-1]), \
+                (signed, length, scale, offset, minimum, maximum)
+            checked += 1
+    assert checked > 2000

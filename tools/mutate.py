@@ -1,0 +1,342 @@
+"""A small mutation tester for the numeric cores (``make mutate``; not part of CI).
+
+Off-the-shelf tools re-run the suite per mutant; here the mutants live in numba kernels, and
+a re-compiled kernel per mutant would cost minutes. So the targeted tests run with
+``NUMBA_DISABLE_JIT=1`` (the kernels as plain Python: the same code, only slower, which the
+unit-level tests do not mind), in a forked child of a process that has already imported
+numpy, scipy, numba, cantools and pytest, against a mutated *copy* of the source.
+
+Mutation operators (AST, one at a time, inside the listed functions): arithmetic (+ -, * /,
+** *), augmented assignment, comparison (< <=, > >=, == !=, is / is not, in / not in),
+boolean (and or, True False), unary minus dropped, ``not`` dropped, an ``if``/``while``
+condition negated, numeric constants (0 -> 1, 1 -> 0, n -> n + 1).
+
+    python tools/mutate.py [--only NAME ...] [--out runs/mutate] [--list]
+
+Writes ``OUT/mutants.json`` (every mutant and its fate) and ``OUT/summary.md`` (score per
+module, the survivors). Known equivalent mutants (listed in EQUIVALENT with the reason) are
+reported, not counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import copy
+import json
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Target:
+    name: str
+    path: str
+    functions: tuple[str, ...]  # empty: every function of the module
+    tests: tuple[str, ...]  # pytest arguments
+
+
+TARGETS = (
+    Target("control laws", "fjr_rt/controller.py",
+           ("_saturate", "_outer_pid", "_inner_error", "controller_step_inplace", "theta_norm",
+            "lowpass_coefficient", "trajectory"),
+           ("tests/test_laws.py", "tests/test_closed_loop.py", "-k",
+            "not stiff_reference and not kernel_plant_reproduces")),
+    Target("fuzzy system", "fjr_rt/fuzzy.py", (),
+           ("tests/test_laws.py", "tests/test_fuzzy.py", "-k", "afc or spot or closed_form or transposed or 3_iA")),
+    Target("plant derivative", "plant_emulator/dynamics.py",
+           ("voltage_pulse", "motor_voltage", "derivatives"),
+           ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or voltage_saturation_and_pulse")),
+    Target("E2E check", "fjr_rt/protocol/e2e.py", (), ("tests/test_protocol_e2e.py",)),
+    Target("codec", "fjr_rt/protocol/codec.py", (),
+           ("tests/test_protocol_codec.py", "-k", "not speed_smoke and not random_physical")),
+    Target("PSO operators", "fjr_rt/tuning/pso.py", ("_apply_boundary", "inertia_weight", "acceleration_coefficients"),
+           ("tests/test_optimizers.py", "-k", "boundary or inertia or acceleration or schedule or reference_implementation "
+            "or reflect or never_leave")),
+    Target("GA operators", "fjr_rt/tuning/ga.py",
+           ("_tournament", "_sbx", "_blend", "_polynomial_mutation", "_gaussian_mutation"),
+           ("tests/test_optimizers.py", "-k", "ga")),
+)
+
+#: (module path, source line, description) -> why the mutant cannot change behaviour
+_KNOT = "the two branches agree at the knot, exactly in float64 (the membership is continuous there)"
+EQUIVALENT: dict[tuple[str, str, str], str] = {
+    ("fjr_rt/controller.py", "if u > umax:", "> -> >="): "at u == umax both branches return umax",
+    ("fjr_rt/controller.py", "if u < -umax:", "< -> <="): "at u == -umax both branches return -umax",
+    ("fjr_rt/fuzzy.py", "if x <= -1.0:", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
+    ("fjr_rt/fuzzy.py", "if x <= -0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
+    ("fjr_rt/fuzzy.py", "if x <= 0.0:", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = 0)",
+    ("fjr_rt/fuzzy.py", "if x <= 0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
+    ("fjr_rt/fuzzy.py", "if x <= 1.0:", "<= -> <"): _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
+}
+
+
+# ---- mutants ---------------------------------------------------------------------------------
+BINOP = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult, ast.Pow: ast.Mult,
+         ast.FloorDiv: ast.Div, ast.Mod: ast.FloorDiv, ast.BitAnd: ast.BitOr, ast.BitOr: ast.BitAnd,
+         ast.BitXor: ast.BitOr, ast.LShift: ast.RShift, ast.RShift: ast.LShift}
+CMPOP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt, ast.Eq: ast.NotEq,
+         ast.NotEq: ast.Eq, ast.Is: ast.IsNot, ast.IsNot: ast.Is, ast.In: ast.NotIn, ast.NotIn: ast.In}
+SYMBOL = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**", ast.FloorDiv: "//",
+          ast.Mod: "%", ast.BitAnd: "&", ast.BitOr: "|", ast.BitXor: "^", ast.LShift: "<<",
+          ast.RShift: ">>", ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==",
+          ast.NotEq: "!=", ast.Is: "is", ast.IsNot: "is not", ast.In: "in", ast.NotIn: "not in",
+          ast.And: "and", ast.Or: "or"}
+
+
+@dataclass
+class Mutant:
+    module: str
+    path: str
+    index: int
+    line: int
+    col: int
+    description: str
+    source_line: str = ""
+    status: str = "pending"  # killed | survived | timeout | equivalent
+    seconds: float = 0.0
+    reason: str = ""
+
+
+def _in_functions(tree: ast.Module, names: tuple[str, ...]):
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and (not names or node.name in names):
+            yield node
+
+
+def _docstrings(tree: ast.Module) -> set[int]:
+    """ids of the nodes never mutated: docstrings and annotations (strings at run time here)."""
+    out = set()
+    for node in ast.walk(tree):
+        ann = []
+        if isinstance(node, ast.arg) and node.annotation is not None:
+            ann.append(node.annotation)
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.returns is not None:
+            ann.append(node.returns)
+        if isinstance(node, ast.AnnAssign):
+            ann.append(node.annotation)
+        for a in ann:
+            out |= {id(n) for n in ast.walk(a)}
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef, ast.Module, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                out.add(id(body[0].value))
+    return out
+
+
+def sites(tree: ast.Module, functions: tuple[str, ...]):
+    """(node, kind, description, apply(node) -> undo) for every mutation site."""
+    skip = _docstrings(tree)
+    seen: set[int] = set()
+    for fn in _in_functions(tree, functions):
+        for node in ast.walk(fn):
+            if id(node) in seen or id(node) in skip:
+                continue
+            seen.add(id(node))
+            if isinstance(node, (ast.BinOp, ast.AugAssign)) and type(node.op) in BINOP:
+                new = BINOP[type(node.op)]
+                yield node, f"{SYMBOL[type(node.op)]} -> {SYMBOL[new]}", _swap_attr(node, "op", new())
+            elif isinstance(node, ast.Compare):
+                for i, op in enumerate(node.ops):
+                    if type(op) in CMPOP:
+                        new = CMPOP[type(op)]
+                        yield node, f"{SYMBOL[type(op)]} -> {SYMBOL[new]}", _swap_item(node.ops, i, new())
+            elif isinstance(node, ast.BoolOp):
+                new = ast.Or if isinstance(node.op, ast.And) else ast.And
+                yield node, f"{SYMBOL[type(node.op)]} -> {SYMBOL[new]}", _swap_attr(node, "op", new())
+            elif isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.Not)):
+                what = "-x -> x" if isinstance(node.op, ast.USub) else "not x -> x"
+                yield node, what, ("unary", node)
+            elif isinstance(node, (ast.If, ast.While)):
+                yield node, "condition negated", ("negate", node)
+            elif isinstance(node, ast.Constant) and id(node) not in skip:
+                v = node.value
+                if isinstance(v, bool):
+                    yield node, f"{v} -> {not v}", _swap_attr(node, "value", not v)
+                elif isinstance(v, (int, float)):
+                    new_v = type(v)(1) if v == 0 else (type(v)(0) if v == 1 else v + 1)
+                    yield node, f"{v!r} -> {new_v!r}", _swap_attr(node, "value", new_v)
+
+
+def _swap_attr(node, attr, value):
+    return ("attr", node, attr, value)
+
+
+def _swap_item(seq, i, value):
+    return ("item", seq, i, value)
+
+
+class _Replace(ast.NodeTransformer):
+    """Replace one node (by identity) with another."""
+
+    def __init__(self, target, replacement):
+        self.target, self.replacement = target, replacement
+
+    def generic_visit(self, node):
+        for fname, old in ast.iter_fields(node):
+            if isinstance(old, list):
+                for i, item in enumerate(old):
+                    if item is self.target:
+                        old[i] = self.replacement
+                    elif isinstance(item, ast.AST):
+                        self.generic_visit(item)
+            elif old is self.target:
+                setattr(node, fname, self.replacement)
+            elif isinstance(old, ast.AST):
+                self.generic_visit(old)
+        return node
+
+
+def mutated_source(tree: ast.Module, action) -> str:
+    t = copy.deepcopy(tree)
+    # find the node in the copy by walking both trees in the same order
+    pairs = dict(zip(map(id, ast.walk(tree)), ast.walk(t)))
+    kind = action[0]
+    if kind == "attr":
+        _, node, attr, value = action
+        setattr(pairs[id(node)], attr, value)
+    elif kind == "item":
+        _, seq, i, value = action
+        owner = next(n for n in ast.walk(tree) if isinstance(n, ast.Compare) and n.ops is seq)
+        pairs[id(owner)].ops[i] = value
+    elif kind == "unary":
+        node = pairs[id(action[1])]
+        _Replace(node, node.operand).visit(t)
+    elif kind == "negate":
+        node = pairs[id(action[1])]
+        node.test = ast.UnaryOp(op=ast.Not(), operand=node.test)
+    return ast.unparse(ast.fix_missing_locations(t))
+
+
+# ---- running ---------------------------------------------------------------------------------
+def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[str, float]:
+    """Fork; in the child import the (mutated) copy and run pytest. 'killed' | 'survived' | 'timeout'."""
+    t0 = time.perf_counter()
+    pid = os.fork()
+    if pid == 0:  # child
+        try:
+            os.chdir(copy_root)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)
+            os.dup2(devnull, 2)
+            import pytest
+
+            code = pytest.main(["-x", "-q", "-p", "no:cacheprovider", "--no-header", "-o", "addopts=",
+                                "-p", "no:randomly", *tests])
+            os._exit(int(code))
+        except BaseException:  # noqa: BLE001
+            os._exit(99)
+    end = time.monotonic() + timeout
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            code = os.waitstatus_to_exitcode(status)
+            return ("survived" if code == 0 else "killed"), time.perf_counter() - t0
+        if time.monotonic() > end:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            return "timeout", time.perf_counter() - t0
+        time.sleep(0.01)
+
+
+def make_copy() -> Path:
+    root = Path(tempfile.mkdtemp(prefix="fjr-mutate-"))
+    for d in ("fjr_rt", "plant_emulator", "tests", "configs"):
+        shutil.copytree(REPO / d, root / d, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for f in ("pyproject.toml",):
+        shutil.copy2(REPO / f, root / f)
+    return root
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="*", help="target names (substrings), e.g. 'control' 'GA'")
+    ap.add_argument("--out", type=Path, default=REPO / "runs" / "mutate")
+    ap.add_argument("--list", action="store_true", help="only list the mutants")
+    ap.add_argument("--timeout-factor", type=float, default=5.0)
+    args = ap.parse_args(argv)
+    os.environ["NUMBA_DISABLE_JIT"] = "1"
+    sys.dont_write_bytecode = True  # every mutant is imported from source
+    targets = [t for t in TARGETS if not args.only or any(o.lower() in t.name.lower() for o in args.only)]
+    root = make_copy()
+    sys.path.insert(0, str(root))
+    sys.path.insert(0, str(root / "tests"))
+    import numba  # noqa: F401  (heavy imports once, shared by every forked child)
+    import numpy  # noqa: F401
+    import pytest  # noqa: F401
+    import scipy.integrate  # noqa: F401
+    try:
+        import cantools  # noqa: F401
+        import hypothesis  # noqa: F401
+    except ImportError:
+        pass
+    args.out.mkdir(parents=True, exist_ok=True)
+    results: list[Mutant] = []
+    t_all = time.perf_counter()
+    try:
+        for target in targets:
+            src_path = root / target.path
+            original = src_path.read_text()
+            tree = ast.parse(original)
+            lines = original.splitlines()
+            status, base = run_child(root, target.tests, 600.0)
+            if status != "survived":
+                print(f"{target.name}: the tests fail on the unmutated source; skipped", flush=True)
+                continue
+            timeout = max(20.0, args.timeout_factor * base)
+            plain = ast.unparse(tree)
+            muts = list(sites(tree, target.functions))
+            print(f"{target.name}: {len(muts)} mutants, tests {base:.1f} s each", flush=True)
+            for i, (node, desc, action) in enumerate(muts):
+                m = Mutant(target.name, target.path, i, node.lineno, node.col_offset, desc,
+                           lines[node.lineno - 1].strip())
+                key = (target.path, m.source_line, desc)
+                text = mutated_source(tree, action)
+                if key in EQUIVALENT:
+                    m.status, m.reason = "equivalent", EQUIVALENT[key]
+                elif text == plain:
+                    m.status, m.reason = "equivalent", "same source after the mutation"
+                elif not args.list:
+                    src_path.write_text(text)
+                    try:
+                        m.status, m.seconds = run_child(root, target.tests, timeout)
+                    finally:
+                        src_path.write_text(original)
+                results.append(m)
+                if m.status == "survived":
+                    print(f"  SURVIVED {target.path}:{m.line}:{m.col} {desc}   | {m.source_line}", flush=True)
+            done = [m for m in results if m.module == target.name]
+            k = sum(m.status in ("killed", "timeout") for m in done)
+            n = sum(m.status in ("killed", "timeout", "survived") for m in done)
+            print(f"  {target.name}: {k}/{n} killed", flush=True)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    elapsed = time.perf_counter() - t_all
+    (args.out / "mutants.json").write_text(json.dumps([asdict(m) for m in results], indent=1) + "\n")
+    lines_md = ["| module | mutants | killed | survived | equivalent | score |", "|---|---|---|---|---|---|"]
+    for target in targets:
+        ms = [m for m in results if m.module == target.name]
+        k = sum(m.status in ("killed", "timeout") for m in ms)
+        s = sum(m.status == "survived" for m in ms)
+        e = sum(m.status == "equivalent" for m in ms)
+        score = f"{100 * k / (k + s):.1f} %" if k + s else "–"
+        lines_md.append(f"| {target.name} (`{target.path}`) | {len(ms)} | {k} | {s} | {e} | {score} |")
+    lines_md += ["", f"{elapsed:.0f} s on {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", "", "Survivors:"]
+    lines_md += [f"- `{m.path}:{m.line}` {m.description}: `{m.source_line}`" for m in results if m.status == "survived"]
+    lines_md += ["", "Equivalent:"]
+    lines_md += [f"- `{m.path}:{m.line}` {m.description}: {m.reason}" for m in results if m.status == "equivalent"]
+    (args.out / "summary.md").write_text("\n".join(lines_md) + "\n")
+    print("\n".join(lines_md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
