@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: all setup run sim test test-vcan bench reliability soak tune compare reproduce clean
+.PHONY: all setup run sim test test-vcan bench reliability soak tune compare compare-figures reproduce clean
 
 all: test
 
@@ -43,7 +43,11 @@ tune: $(STAMP)
 	$(BIN)/fjr-tune --algo both --trials 20 --seed 1 --out runs/tune
 
 compare: $(STAMP)
-	$(BIN)/fjr-compare --montecarlo
+	$(BIN)/fjr-compare --montecarlo --out runs/compare
+
+# regenerate the committed comparison figures and tables (README, docs/compare.md)
+compare-figures: $(STAMP)
+	$(BIN)/fjr-compare --montecarlo --out docs/figures/compare
 
 reproduce: $(STAMP)
 	$(BIN)/python scripts/reproduce.py

@@ -8,14 +8,15 @@ compare:
   # same budget, seed and cost, on the nominal plant over the 20 s reference.
   costs: [cf, effort]      # cf = CF of (44); effort = CF + w_u2 mean(u^2) + w_du mean|du|
   weights:
-    w_u2: 1.0e-4           # rad^2 per V^2; mean over periods of u1^2 + u2^2
-    w_du: 1.0e-2           # rad^2 per V; mean over periods of |u1_k - u1_k-1| + |u2_k - u2_k-1|
+    w_u2: 1.0e-4           # range [0, 1e3]; rad^2 per V^2; mean over periods of u1^2 + u2^2
+    w_du: 1.0e-2           # range [0, 1e3]; rad^2 per V; mean over periods of |u1_k - u1_k-1| + |u2_k - u2_k-1|
   pso:
-    particles: 20
-    iterations: 100        # nfev = particles * (iterations + 1) per controller and cost
-    seed: 1
+    particles: 20          # range [1, 1000]
+    iterations: 100        # range [1, 1e5]; nfev = particles * (iterations + 1) per controller and cost
+    seed: 1                # range [0, 1e18]
   gains_dir: configs/gains # tuned results: <gains_dir>/<controller>_<cost>.yaml
   controllers:             # name -> controller kind and PSO search box of its parameters
+                           # (each end of a box: range [0, 1e6])
     afc:                   # the paper's controller: only the outer PID is tuned (gamma1 = 200)
       kind: afc
       bounds: {kp: [0.0, 600.0], kd: [0.0, 600.0], ki: [0.0, 20.0]}
@@ -32,13 +33,13 @@ compare:
   # case1_gains: tuned uses the tuned outer gains in case 1 too.
   case1_gains: case        # case | tuned
   paper_reference: true    # also run the AFC with the paper's published gains (configs/gains/paper.yaml)
-  out: docs/figures/compare
+  out: runs/compare        # default output; make compare-figures regenerates docs/figures/compare
   # ---- Monte Carlo (fjr-compare --montecarlo) -----------------------------------------
   montecarlo:
-    draws: 100
-    seed: 2024
-    spread: 0.2            # each factor uniform in [1 - spread, 1 + spread)
+    draws: 100             # range [1, 1e5]
+    seed: 2024             # range [0, 1e18]
+    spread: 0.2            # range [0, 1); each factor uniform in [1 - spread, 1 + spread)
     # perturbed parameters; motor ones independently per joint
     parameters: [R, Kb, L, J, B, r, K, Km, m1, m2, l1, l2]
     disturbances: false    # true: also the case-3 voltage pulse and tau_d
-    lost_tracking_rad: 1.0 # a stable run with max |E| above this counts as "lost tracking"
+    lost_tracking_rad: 1.0 # range (0, 1e3]; a stable run with max |E| above this counts as "lost tracking"

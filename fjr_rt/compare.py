@@ -29,7 +29,10 @@ from .batch import (
     cost_from_metrics, cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
     params_of, sequential_metrics, weights_from, with_params,
 )
-from .config import CONFIG_DIR, Config, ConfigError, deep_merge, load_config, read_yaml
+from .config import (
+    CONFIG_DIR, Config, ConfigError, bounds_pair, build, choices, deep_merge, fail, limits, load_config,
+    read_yaml,
+)
 
 REPO = CONFIG_DIR.parent
 DEFAULT_CONFIG = CONFIG_DIR / "compare.yaml"
@@ -69,101 +72,94 @@ class CompareSettings:
     gains_dir: Path = CONFIG_DIR / "gains"
     case1_gains: str = "case"
     paper_reference: bool = True
-    out: Path = REPO / "docs" / "figures" / "compare"
+    out: Path = REPO / "runs" / "compare"
     montecarlo: MonteCarloSettings = field(default_factory=MonteCarloSettings)
 
 
-def _keys(mapping: Mapping, allowed: Sequence[str], path: str) -> None:
-    if not isinstance(mapping, Mapping):
-        raise ConfigError(f"{path}: expected a mapping, got {type(mapping).__name__}")
-    unknown = sorted(set(mapping) - set(allowed))
-    if unknown:
-        raise ConfigError(f"{path}.{unknown[0]}: unknown key (expected one of: {', '.join(allowed)})")
+# ---- strict validation (fjr_rt.validate; ranges documented in configs/compare.yaml) ------
+@dataclass(frozen=True)
+class CostWeights:
+    w_u2: float = 1.0e-4  # rad^2 per V^2
+    w_du: float = 1.0e-2  # rad^2 per V
 
 
-def _int(value: Any, path: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(f"{path}: expected an integer >= {minimum}, got {value!r}")
-    return value
+@dataclass(frozen=True)
+class PSOBudget:
+    particles: int = 20
+    iterations: int = 100
+    seed: int = 1
 
 
-def _path(value: Any, path: str) -> Path:
-    if not isinstance(value, str):
-        raise ConfigError(f"{path}: expected a path string, got {value!r}")
+@dataclass(frozen=True)
+class CompareSection:
+    """The ``compare:`` section as written in configs/compare.yaml."""
+
+    costs: tuple[str, ...] = COSTS
+    weights: CostWeights = field(default_factory=CostWeights)
+    pso: PSOBudget = field(default_factory=PSOBudget)
+    gains_dir: str = "configs/gains"
+    controllers: dict[str, Any] = field(default_factory=dict)
+    case1_gains: str = "case"
+    paper_reference: bool = True
+    out: str = "runs/compare"
+    montecarlo: MonteCarloSettings = field(default_factory=MonteCarloSettings)
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    kind: str = ""
+    bounds: dict[str, Any] = field(default_factory=dict)
+
+
+limits(CostWeights, w_u2="[0, 1e3]", w_du="[0, 1e3]")
+limits(PSOBudget, particles="[1, 1000]", iterations="[1, 1e5]", seed="[0, 1e18]")
+limits(MonteCarloSettings, draws="[1, 1e5]", seed="[0, 1e18]", spread="[0, 1)", lost_tracking_rad="(0, 1e3]")
+choices(CompareSection, costs=COSTS, case1_gains=("case", "tuned"))
+choices(ControllerEntry, kind=CONTROLLER_KINDS)
+#: range of each end of a tuned parameter's search box
+PARAMETER_BOX_RANGE = "[0, 1e6]"
+
+
+def _path(value: str, path: str) -> Path:
+    if not value:
+        fail(path, "expected a path, got an empty string")
     p = Path(value)
     return p if p.is_absolute() else REPO / p
 
 
 def parse_settings(data: Mapping) -> CompareSettings:
     """Strictly validate a ``compare:`` mapping (see configs/compare.yaml)."""
-    top = ("costs", "weights", "pso", "gains_dir", "controllers", "case1_gains", "paper_reference",
-           "out", "montecarlo")
-    _keys(data, top, "compare")
+    sec = build(CompareSection, data, "compare")
     controllers = {}
-    for name, spec in (data.get("controllers") or {}).items():
+    for name, spec in sec.controllers.items():
         path = f"compare.controllers.{name}"
-        _keys(spec, ("kind", "bounds"), path)
-        kind = spec.get("kind", name)
-        if kind not in CONTROLLER_KINDS:
-            raise ConfigError(f"{path}.kind: must be one of {', '.join(CONTROLLER_KINDS)}, got {kind!r}")
+        if not isinstance(spec, Mapping):
+            fail(path, f"expected a mapping, got {type(spec).__name__}")
+        entry = build(ControllerEntry, {"kind": name, **spec}, path)
         bounds = {}
-        for pname, b in (spec.get("bounds") or {}).items():
+        for pname, b in entry.bounds.items():
             if pname not in PARAMETERS:
-                raise ConfigError(f"{path}.bounds.{pname}: unknown parameter (expected one of: "
-                                  f"{', '.join(PARAMETERS)})")
-            if (not isinstance(b, (list, tuple)) or len(b) != 2
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                               and math.isfinite(v) for v in b) or not b[0] < b[1]):
-                raise ConfigError(f"{path}.bounds.{pname}: expected [low, high] with low < high, got {b!r}")
-            bounds[pname] = (float(b[0]), float(b[1]))
+                fail(f"{path}.bounds.{pname}", f"unknown parameter (expected one of: {', '.join(PARAMETERS)})")
+            bounds[pname] = bounds_pair(b, f"{path}.bounds.{pname}", PARAMETER_BOX_RANGE)
         if not bounds:
-            raise ConfigError(f"{path}.bounds: at least one parameter to tune")
-        controllers[name] = ControllerSpec(name, kind, bounds)
+            fail(f"{path}.bounds", "at least one parameter to tune")
+        controllers[name] = ControllerSpec(name, entry.kind, bounds)
     if not controllers:
-        raise ConfigError("compare.controllers: at least one controller")
-    costs = tuple(data.get("costs", COSTS))
-    for c in costs:
-        if c not in COSTS:
-            raise ConfigError(f"compare.costs: must be some of {', '.join(COSTS)}, got {c!r}")
-    pso = data.get("pso") or {}
-    _keys(pso, ("particles", "iterations", "seed"), "compare.pso")
-    mc = data.get("montecarlo") or {}
-    _keys(mc, ("draws", "seed", "spread", "parameters", "disturbances", "lost_tracking_rad"),
-          "compare.montecarlo")
-    lost = mc.get("lost_tracking_rad", 1.0)
-    if isinstance(lost, bool) or not isinstance(lost, (int, float)) or not 0 < lost < math.inf:
-        raise ConfigError(f"compare.montecarlo.lost_tracking_rad: expected a number > 0, got {lost!r}")
-    params = tuple(mc.get("parameters", MC_PARAMETERS))
-    factor_columns(params)  # validates the names
-    spread = mc.get("spread", 0.2)
-    if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not 0 <= spread < 1:
-        raise ConfigError(f"compare.montecarlo.spread: expected a number in [0, 1), got {spread!r}")
-    disturbances = mc.get("disturbances", False)
-    if not isinstance(disturbances, bool):
-        raise ConfigError(f"compare.montecarlo.disturbances: expected true or false, got {disturbances!r}")
-    case1 = data.get("case1_gains", "case")
-    if case1 not in ("case", "tuned"):
-        raise ConfigError(f"compare.case1_gains: must be case or tuned, got {case1!r}")
-    paper = data.get("paper_reference", True)
-    if not isinstance(paper, bool):
-        raise ConfigError(f"compare.paper_reference: expected true or false, got {paper!r}")
+        fail("compare.controllers", "at least one controller")
+    mc = sec.montecarlo
+    factor_columns(mc.parameters)  # validates the names
     return CompareSettings(
         controllers=controllers,
-        costs=costs,
-        weights=weights_from(data.get("weights")),
-        particles=_int(pso.get("particles", 20), "compare.pso.particles"),
-        iterations=_int(pso.get("iterations", 100), "compare.pso.iterations"),
-        seed=_int(pso.get("seed", 1), "compare.pso.seed", 0),
-        gains_dir=_path(data.get("gains_dir", "configs/gains"), "compare.gains_dir"),
-        case1_gains=case1,
-        paper_reference=paper,
-        out=_path(data.get("out", "docs/figures/compare"), "compare.out"),
-        montecarlo=MonteCarloSettings(
-            draws=_int(mc.get("draws", 100), "compare.montecarlo.draws"),
-            seed=_int(mc.get("seed", 2024), "compare.montecarlo.seed", 0),
-            spread=float(spread), parameters=params, disturbances=disturbances,
-            lost_tracking_rad=float(lost),
-        ),
+        costs=sec.costs,
+        weights=weights_from({"w_u2": sec.weights.w_u2, "w_du": sec.weights.w_du}),
+        particles=sec.pso.particles,
+        iterations=sec.pso.iterations,
+        seed=sec.pso.seed,
+        gains_dir=_path(sec.gains_dir, "compare.gains_dir"),
+        case1_gains=sec.case1_gains,
+        paper_reference=sec.paper_reference,
+        out=_path(sec.out, "compare.out"),
+        montecarlo=mc,
     )
 
 

@@ -4,18 +4,17 @@ Built-in defaults are the nominal plant and the paper's case-1 controller. A run
 configuration is the defaults overlaid, in order, by the case file
 (``configs/cases/caseN.yaml``), ``--config FILE`` and ``--gains FILE``.
 
-Validation is strict and reports one line naming the key path: unknown keys, wrong
-types, NaN/Inf, duplicate keys, YAML tags (``!!python/object`` ...), and non-positive
-physical parameters are all :class:`ConfigError`.
+Validation is strict (:mod:`fjr_rt.validate`, the one validator of every settings
+dataclass) and reports one line naming the key path: unknown keys, wrong types, NaN/Inf,
+values outside the documented range (written beside each value in configs/default.yaml),
+a run longer than the memory budget, duplicate keys, YAML tags (``!!python/object`` ...),
+oversized, non-UTF-8, too deeply nested or alias-bomb files are all :class:`ConfigError`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -27,11 +26,12 @@ from plant_emulator.params import (
     MOTOR_PARAMETERS, LINK_PARAMETERS,
 )
 
+from .validate import (  # noqa: F401 - re-exported: the one validator of every settings dataclass
+    MAX_STEPS, MEMORY_BUDGET, ConfigError, Range, bounds_pair, build, check_number,
+    check_run_length, choices, convert, fail, limits,
+)
+
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-
-
-class ConfigError(ValueError):
-    """A configuration problem; ``str()`` is one line naming the key path."""
 
 
 @dataclass(frozen=True)
@@ -93,21 +93,25 @@ class Config:
 #: top-level sections owned by other modules; they validate their own contents
 EXTRA_SECTIONS = ("tuning", "bus", "case", "compare")
 
-#: (dataclass, field) -> check; values must be > 0 unless listed in NONNEGATIVE
-POSITIVE = {
-    (MotorParams, n) for n in MOTOR_PARAMETERS if n != "B"
-} | {(LinkParams, n) for n in LINK_PARAMETERS} | {
-    (PlantParams, "u_max"), (ControllerConfig, "ts"), (ControllerConfig, "gamma1"),
-    (ControllerConfig, "kb_nominal"), (ControllerConfig, "sigma"), (ControllerConfig, "u_max"),
-    (SimulationConfig, "duration"), (SimulationConfig, "substeps"), (ReferenceConfig, "half_period"),
-    (VoltagePulse, "period"), (Envelope, "theta_abs_max"), (Envelope, "theta_m_abs_max"),
-    (Envelope, "current_abs_max"),
-}
-NONNEGATIVE = {(MotorParams, "B"), (VoltagePulse, "delay"), (VoltagePulse, "width"),
-               (ControllerConfig, "derivative_cutoff_hz"), (ControllerConfig, "inner_derivative_cutoff_hz"),
-               (Gains, "kp"), (Gains, "kd"), (Gains, "ki"), (ControllerConfig, "l_nominal"),
-               (ControllerConfig, "r_nominal"), (ControllerConfig, "fbl_alpha")}
+#: Valid ranges (interval notation, as written beside each value in configs/default.yaml).
+#: Motor and link values are nominal (before ``scale``); per-joint values are checked per element.
+limits(MotorParams, R="(0, 1e3]", Kb="(0, 1e2]", L="(0, 10]", J="(0, 1e2]", B="[0, 1e2]",
+       r="(0, 1]", K="(0, 1e7]", Km="(0, 1e2]")
+limits(LinkParams, l1="(0, 1e2]", l2="(0, 1e2]", m1="(0, 1e4]", m2="(0, 1e4]", g="(0, 1e2]")
+limits(PlantParams, u_max="(0, 1e3]", scale="(0, 10]", initial_state="[-1e6, 1e6]")
+limits(VoltagePulse, amplitude="[-1e3, 1e3]", period="(0, 1e5]", delay="[0, 1e5]", width="[0, 1]")
+limits(TorqueDisturbance, cos_amplitude="[-1e4, 1e4]", sin_amplitude="[-1e4, 1e4]", omega="[0, 1e4]")
+limits(Envelope, theta_abs_max="(0, 1e6]", theta_m_abs_max="(0, 1e9]", current_abs_max="(0, 1e6]")
+limits(Gains, kp="[0, 1e6]", kd="[0, 1e6]", ki="[0, 1e6]")
+limits(ControllerConfig, ts="[1e-5, 1]", gamma1="(0, 1e9]", kb_nominal="(0, 1e2]", sigma="(0, 1e2]",
+       u_max="(0, 1e3]", derivative_cutoff_hz="[0, 1e6]", inner_derivative_cutoff_hz="[0, 1e6]",
+       inner_kp="[0, 1e6]", inner_kd="[0, 1e6]", r_nominal="[0, 1e3]", l_nominal="[0, 10]",
+       fbl_alpha="[0, 1e6]")
+limits(ReferenceConfig, amplitude="[-1e2, 1e2]", half_period="(0, 1e5]")
+limits(SimulationConfig, duration="(0, 1e5]", substeps="[1, 1000]")
 CHOICES = {(ControllerConfig, "kind"): ("afc", "cascade_pd", "fbl")}
+for (_cls, _name), _values in CHOICES.items():
+    choices(_cls, **{_name: _values})
 
 
 # ---- YAML ----------------------------------------------------------------------------
@@ -154,16 +158,88 @@ def _check_duplicate_keys(node: yaml.Node, path: str = "") -> None:
             _check_duplicate_keys(item, f"{path}[{i}]")
 
 
+#: Limits of a configuration file: size, expanded nodes (alias bombs), nesting depth.
+MAX_YAML_BYTES = 1 << 20
+MAX_YAML_NODES = 100_000
+MAX_YAML_DEPTH = 32
+
+
+class _BoundedComposer(yaml.composer.Composer):
+    """PyYAML's composer with a nesting-depth limit (its recursion would otherwise end in a
+    RecursionError thousands of lines long)."""
+
+    def compose_node(self, parent, index):
+        self._depth = getattr(self, "_depth", 0) + 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                mark = self.peek_event().start_mark
+                raise ConfigError(f"nested deeper than {MAX_YAML_DEPTH} levels at line {mark.line + 1}")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+class _BoundedLoader(yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser, _BoundedComposer,
+                     yaml.constructor.SafeConstructor, yaml.resolver.Resolver):
+    def __init__(self, stream):
+        yaml.reader.Reader.__init__(self, stream)
+        yaml.scanner.Scanner.__init__(self)
+        yaml.parser.Parser.__init__(self)
+        _BoundedComposer.__init__(self)
+        yaml.constructor.SafeConstructor.__init__(self)
+        yaml.resolver.Resolver.__init__(self)
+
+
+_BoundedLoader.yaml_implicit_resolvers = _StrictLoader.yaml_implicit_resolvers
+
+
+def _expanded_size(root: yaml.Node) -> int:
+    """Nodes of the document with every alias expanded (memoized: linear in the graph),
+    stopping as soon as the limit is passed."""
+    memo: dict[int, int] = {}
+
+    def size(node: yaml.Node, depth: int = 0) -> int:
+        key = id(node)
+        if key in memo:
+            return memo[key]
+        memo[key] = MAX_YAML_NODES + 1  # a cycle counts as too large
+        if isinstance(node, yaml.MappingNode):
+            n = 1 + sum(size(k) + size(v) for k, v in node.value)
+        elif isinstance(node, yaml.SequenceNode):
+            n = 1 + sum(size(v) for v in node.value)
+        else:
+            n = 1
+        n = min(n, MAX_YAML_NODES + 1)
+        memo[key] = n
+        return n
+
+    return size(root)
+
+
 def read_yaml(path: str | Path) -> dict:
-    """Read one YAML mapping strictly; every problem is a one-line ConfigError naming the file."""
+    """Read one YAML mapping strictly; every problem is a one-line ConfigError naming the file.
+
+    Refused: files over MAX_YAML_BYTES, non-UTF-8 bytes, nesting deeper than MAX_YAML_DEPTH,
+    more than MAX_YAML_NODES nodes once aliases are expanded (alias bombs), duplicate keys,
+    tags other than the plain YAML types."""
     path = Path(path)
     try:
-        text = path.read_text()
+        with open(path, "rb") as f:
+            raw = f.read(MAX_YAML_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if len(raw) > MAX_YAML_BYTES:
+        raise ConfigError(f"{path}: larger than the {MAX_YAML_BYTES >> 20} MiB limit of a configuration file")
     try:
-        root = yaml.compose(text, Loader=_StrictLoader)  # noqa: S506 (strict safe loader)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); is it a YAML file?") from None
+    try:
+        root = yaml.compose(text, Loader=_BoundedLoader)  # noqa: S506 (safe: compose only)
         if root is not None:
+            if _expanded_size(root) > MAX_YAML_NODES:
+                raise ConfigError(f"more than {MAX_YAML_NODES} values once aliases are expanded "
+                                  "(alias bomb?)")
             _check_duplicate_keys(root)
         data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 (strict safe loader)
     except ConfigError as exc:
@@ -174,6 +250,8 @@ def read_yaml(path: str | Path) -> dict:
         raise ConfigError(f"{path}: unsupported YAML tag{where}: {exc.problem}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deeply") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -182,115 +260,19 @@ def read_yaml(path: str | Path) -> dict:
 
 
 # ---- building dataclasses from mappings ------------------------------------------------
-def _fail(path: str, problem: str) -> typing.NoReturn:
-    raise ConfigError(f"{path}: {problem}")
-
-
-def _number(value: Any, path: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(path, f"expected a number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
-        _fail(path, f"must be finite, got {value}")
-    return float(value)
-
-
-def _convert(tp: Any, value: Any, path: str) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, Mapping):
-            _fail(path, f"expected a mapping, got {type(value).__name__}")
-        return build(tp, value, path)
-    if origin in (typing.Union, types.UnionType):
-        errors = []
-        for option in args:
-            try:
-                return _convert(option, value, path)
-            except ConfigError as exc:
-                errors.append(str(exc).split(": ", 1)[-1])
-        _fail(path, " or ".join(errors))
-    if tp is float:
-        return _number(value, path)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            _fail(path, f"expected an integer, got {type(value).__name__} {value!r}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            _fail(path, f"expected true or false, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            _fail(path, f"expected a string, got {type(value).__name__} {value!r}")
-        return value
-    if origin is tuple:
-        if args == (float, float):  # per joint: a scalar applies to both joints
-            if isinstance(value, (list, tuple)):
-                if len(value) != 2:
-                    _fail(path, f"expected one value or two (per joint), got {len(value)}")
-                return tuple(_number(v, f"{path}[{i}]") for i, v in enumerate(value))
-            v = _number(value, path)
-            return (v, v)
-        if len(args) == 2 and args[1] is Ellipsis:
-            if not isinstance(value, (list, tuple)):
-                _fail(path, f"expected a list, got {type(value).__name__}")
-            return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
-    if origin is dict:
-        if not isinstance(value, Mapping):
-            _fail(path, f"expected a mapping, got {type(value).__name__}")
-        key_tp, val_tp = args
-        out = {}
-        for k, v in value.items():
-            if not isinstance(k, str):
-                _fail(path, f"keys must be strings, got {k!r}")
-            out[k] = _convert(val_tp, v, f"{path}.{k}") if val_tp is not Any else v
-        return out
-    if tp is Any:
-        return value
-    raise TypeError(f"{path}: unsupported field type {tp}")  # programming error
-
-
-def build(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
-    """Instantiate dataclass ``cls`` from ``data`` over its defaults, strictly."""
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    kwargs = {}
-    for key, value in data.items():
-        key_path = f"{path}.{key}" if path else str(key)
-        if key not in names:
-            _fail(key_path, f"unknown key (expected one of: {', '.join(sorted(names))})")
-        converted = _convert(hints[key], value, key_path)
-        _check_value(cls, key, converted, key_path)
-        kwargs[key] = converted
-    return cls(**kwargs)
-
-
-def _check_value(cls: type, key: str, value: Any, path: str) -> None:
-    values = value if isinstance(value, tuple) else (value,)
-    if (cls, key) in POSITIVE:
-        for v in values:
-            if v <= 0:
-                _fail(path, f"must be > 0, got {value}")
-    if (cls, key) in NONNEGATIVE:
-        for v in values:
-            if v < 0:
-                _fail(path, f"must be >= 0, got {value}")
-    if (cls, key) in CHOICES and value not in CHOICES[(cls, key)]:
-        _fail(path, f"must be one of {', '.join(CHOICES[(cls, key)])}, got {value!r}")
-    if cls is PlantParams and key == "scale":
-        for name, factor in value.items():
-            if name not in MOTOR_PARAMETERS + LINK_PARAMETERS:
-                _fail(f"{path}.{name}", "unknown parameter (expected one of: "
-                      f"{', '.join(MOTOR_PARAMETERS + LINK_PARAMETERS)})")
-            if factor <= 0:
-                _fail(f"{path}.{name}", f"must be > 0, got {factor}")
-    if cls is PlantParams and key == "initial_state":
-        if isinstance(value, str) and value not in ("zero", "equilibrium"):
-            _fail(path, f"must be zero, equilibrium or 10 numbers, got {value!r}")
-        if isinstance(value, tuple) and len(value) != 10:
-            _fail(path, f"needs 10 state values, got {len(value)}")
-    if cls is VoltagePulse and key == "width" and value > 1:
-        _fail(path, f"is a fraction of the period, must be <= 1, got {value}")
+def _check_plant(cfg: "Config") -> None:
+    """Checks across fields of the run configuration (after the per-field ranges)."""
+    plant = cfg.plant
+    for name in plant.scale:
+        if name not in MOTOR_PARAMETERS + LINK_PARAMETERS:
+            fail(f"plant.scale.{name}", "unknown parameter (expected one of: "
+                 f"{', '.join(MOTOR_PARAMETERS + LINK_PARAMETERS)})")
+    if isinstance(plant.initial_state, str) and plant.initial_state not in ("zero", "equilibrium"):
+        fail("plant.initial_state", f"must be zero, equilibrium or 10 numbers, got {plant.initial_state!r}")
+    if isinstance(plant.initial_state, tuple) and len(plant.initial_state) != 10:
+        fail("plant.initial_state", f"needs 10 state values, got {len(plant.initial_state)}")
+    sim = cfg.simulation
+    check_run_length(sim.duration, cfg.controller.ts, "simulation.duration", sim.substeps)
 
 
 # ---- overlays --------------------------------------------------------------------------
@@ -315,12 +297,13 @@ def config_from_mapping(data: Mapping[str, Any]) -> Config:
             sections[key] = value
         elif key in EXTRA_SECTIONS:
             if not isinstance(value, Mapping):
-                _fail(key, f"expected a mapping, got {type(value).__name__}")
+                fail(key, f"expected a mapping, got {type(value).__name__}")
             extra[key] = dict(value)
         else:
-            _fail(str(key), f"unknown section (expected one of: "
+            fail(str(key), f"unknown section (expected one of: "
                   f"{', '.join(sorted(known | set(EXTRA_SECTIONS)))})")
     cfg = build(Config, sections)
+    _check_plant(cfg)
     return dataclasses.replace(cfg, extra=extra)
 
 

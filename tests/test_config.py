@@ -14,8 +14,12 @@ def test_default_yaml_lists_every_default(repo_root):
 
     import yaml
 
+    from fjr_rt.runtime.options import RuntimeOptions, runtime_options
+
     path = repo_root / "configs" / "default.yaml"
-    assert load_config(path) == Config()
+    cfg = load_config(path)
+    assert dataclasses.replace(cfg, extra={}) == Config()
+    assert runtime_options(cfg) == RuntimeOptions()  # the bus: section too
 
     data = yaml.safe_load(path.read_text())
 
@@ -32,6 +36,7 @@ def test_default_yaml_lists_every_default(repo_root):
         return out
 
     assert missing(Config(), data) == []
+    assert missing(RuntimeOptions(), data["bus"]) == []
 
 
 def test_cases_overlay_defaults():
@@ -75,16 +80,16 @@ BAD = [
     ("controller: !!python/object:os.system {}\n", "controller", "unsupported YAML tag"),
     ("plant:\n  links:\n    m1: !!python/object/apply:os.system [echo]\n", "plant.links.m1",
      "unsupported YAML tag"),
-    ("plant:\n  links:\n    m2: -8.0\n", "plant.links.m2", "must be > 0"),
-    ("plant:\n  motor:\n    L: [0.001, -0.001]\n", "plant.motor.L", "must be > 0"),
+    ("plant:\n  links:\n    m2: -8.0\n", "plant.links.m2", "must be in (0, 1e4]"),
+    ("plant:\n  motor:\n    L: [0.001, -0.001]\n", "plant.motor.L", "must be in (0, 10]"),
     ("plant:\n  motor:\n    L: [0.001, 0.001, 0.001]\n", "plant.motor.L", "two (per joint)"),
-    ("plant:\n  motor:\n    J: 0\n", "plant.motor.J", "must be > 0"),
-    ("plant:\n  motor:\n    B: -0.001\n", "plant.motor.B", "must be >= 0"),
+    ("plant:\n  motor:\n    J: 0\n", "plant.motor.J", "must be in (0, 1e2]"),
+    ("plant:\n  motor:\n    B: -0.001\n", "plant.motor.B", "must be in [0, 1e2]"),
     ("controller:\n  kind: pid\n", "controller.kind", "must be one of"),
     ("plant:\n  scale: {Q: 0.8}\n", "plant.scale.Q", "unknown parameter"),
-    ("plant:\n  scale: {R: -0.8}\n", "plant.scale.R", "must be > 0"),
+    ("plant:\n  scale: {R: -0.8}\n", "plant.scale.R", "must be in (0, 10]"),
     ("plant:\n  initial_state: [1, 2, 3]\n", "plant.initial_state", "10 state values"),
-    ("plant:\n  voltage_pulse: {width: 1.5}\n", "plant.voltage_pulse.width", "<= 1"),
+    ("plant:\n  voltage_pulse: {width: 1.5}\n", "plant.voltage_pulse.width", "must be in [0, 1]"),
 ]
 
 

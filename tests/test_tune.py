@@ -193,15 +193,15 @@ def test_tuning_yaml_holds_the_builtin_paper_defaults(repo_root):
     ({"pso": {"particles": 2.5}}, "tuning.pso.particles: expected an integer"),
     ({"pso": {"particles": True}}, "tuning.pso.particles: expected an integer"),
     ({"pso": {"boundary": "wrap"}}, "tuning.pso.boundary: must be one of"),
-    ({"ga": {"crossover_prob": 1.5}}, "tuning.ga.crossover_prob: must be <= 1"),
+    ({"ga": {"crossover_prob": 1.5}}, "tuning.ga.crossover_prob: must be in [0, 1]"),
     ({"ga": {"elite": 20}}, "tuning.ga.elite: must be < ga.population"),
     ({"ga": "sbx"}, "tuning.ga: expected a mapping"),
     ({"bounds": {"kp": [600, 0]}}, "tuning.bounds.kp: low must be < high"),
-    ({"bounds": {"kp": [-1, 600]}}, "tuning.bounds.kp[0]: must be >= 0"),
+    ({"bounds": {"kp": [-1, 600]}}, "tuning.bounds.kp[0]: must be in [0, 1e6]"),
     ({"bounds": {"kx": [0, 1]}}, "tuning.bounds.kx: unknown key"),
     ({"horizon": float("inf")}, "tuning.horizon: must be finite"),
     ({"horizon": "20 s"}, "tuning.horizon: expected a number or null"),
-    ({"trials": 0}, "tuning.trials: must be >= 1"),
+    ({"trials": 0}, "tuning.trials: must be in [1, 1e4]"),
     ({"iterations": 5}, "tuning.iterations: unknown key"),
 ])
 def test_malformed_tuning_section_names_the_key(section, message):

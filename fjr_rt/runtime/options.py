@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config import Config, ConfigError, build
+from ..config import Config, build, choices, fail, limits
 
 
 @dataclass(frozen=True)
@@ -25,19 +25,20 @@ class RuntimeOptions:
     lock_memory: bool = True  # mlockall in real-time mode
 
 
+limits(RuntimeOptions, bitrate="[1e3, 1e7]", startup_timeout="(0, 3600]", lockstep_timeout="(0, 60]",
+       watchdog_periods="[1, 1e5]", heartbeat_period="[1e-3, 10]", max_delta_counter="[1, 14]",
+       emulator_step="[0, 1]", rt_priority="[1, 99]")
+choices(RuntimeOptions, on_drive_fault=("fault", "reenable"))
+
+#: most real-time emulator steps per control period (bus.emulator_step = controller.ts / N)
+MAX_EMULATOR_STEPS_PER_PERIOD = 1000
+
+
 def runtime_options(cfg: Config) -> RuntimeOptions:
+    """The validated ``bus:`` section of ``cfg`` (ranges: configs/default.yaml)."""
     opts = build(RuntimeOptions, cfg.extra.get("bus", {}), "bus")
-    for name in ("startup_timeout", "lockstep_timeout", "heartbeat_period"):
-        if getattr(opts, name) <= 0:
-            raise ConfigError(f"bus.{name}: must be > 0, got {getattr(opts, name)}")
-    if opts.watchdog_periods < 1:
-        raise ConfigError(f"bus.watchdog_periods: must be >= 1, got {opts.watchdog_periods}")
-    if not 1 <= opts.max_delta_counter <= 14:
-        raise ConfigError(f"bus.max_delta_counter: must be in 1..14, got {opts.max_delta_counter}")
-    if opts.emulator_step < 0:
-        raise ConfigError(f"bus.emulator_step: must be >= 0, got {opts.emulator_step}")
-    if opts.on_drive_fault not in ("fault", "reenable"):
-        raise ConfigError(f"bus.on_drive_fault: must be fault or reenable, got {opts.on_drive_fault!r}")
-    if opts.bitrate <= 0:
-        raise ConfigError(f"bus.bitrate: must be > 0, got {opts.bitrate}")
+    ts = cfg.controller.ts
+    if opts.emulator_step and ts / opts.emulator_step > MAX_EMULATOR_STEPS_PER_PERIOD:
+        fail("bus.emulator_step", f"must be 0 or >= controller.ts / {MAX_EMULATOR_STEPS_PER_PERIOD} "
+             f"({ts / MAX_EMULATOR_STEPS_PER_PERIOD:g} s), got {opts.emulator_step}")
     return opts

@@ -57,7 +57,10 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ..config import CONFIG_DIR, Config, ConfigError, load_config, read_yaml, to_mapping
+from ..config import (
+    CONFIG_DIR, Config, ConfigError, bounds_pair, build, check_run_length, choices, fail, limits,
+    load_config, read_yaml, to_mapping,
+)
 from ..files import atomic_write_text
 from .backends import DaskBackend
 from .ga import CROSSOVERS, MUTATIONS, minimize_ga
@@ -157,69 +160,25 @@ class TuningSettings:
 
 
 # ---- strict validation ------------------------------------------------------------------
+# one validator (fjr_rt.validate) with the ranges documented in configs/tuning.yaml
+limits(PSOSettings, particles="[1, 1000]", iterations="[1, 1e5]", w1="[-10, 10]", w2="[-10, 10]",
+       n="(0, 100]", c1i="[0, 100]", c1f="[0, 100]", c2i="[0, 100]", c2f="[0, 100]",
+       v_max_fraction="(0, 10]", init_velocity_fraction="[0, 10]")
+choices(PSOSettings, boundary=BOUNDARY_RULES)
+limits(GASettings, population="[2, 1000]", generations="[1, 1e5]", elite="[0, 1000]",
+       tournament="[1, 1000]", crossover_prob="[0, 1]", eta_c="[0, 1e3]", blend_alpha="[0, 10]",
+       mutation_prob="[0, 1]", eta_m="[0, 1e3]", mutation_scale="(0, 10]")
+choices(GASettings, crossover=CROSSOVERS, mutation=MUTATIONS)
+limits(TuningSettings, trials="[1, 1e4]", seed="[0, 1e18]", horizon="(0, 1e5]")
+#: search box of every gain (each end); the controller.gains range
+GAIN_BOX_RANGE = "[0, 1e6]"
+#: most closed loops one trial may evaluate (particles x (iterations + 1)): the optimizer's
+#: history of positions and costs is kept per evaluation
+MAX_EVALUATIONS = 10_000_000
+
+
 def _fail(path: str, problem: str):
-    raise ConfigError(f"{path}: {problem}")
-
-
-def _int(v, path, lo=None):
-    if isinstance(v, bool) or not isinstance(v, int):
-        _fail(path, f"expected an integer, got {type(v).__name__} {v!r}")
-    if lo is not None and v < lo:
-        _fail(path, f"must be >= {lo}, got {v}")
-    return int(v)
-
-
-def _float(v, path, *, gt=None, ge=None, le=None, nullable=False):
-    if v is None and nullable:
-        return None
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        extra = " or null" if nullable else ""
-        _fail(path, f"expected a number{extra}, got {type(v).__name__} {v!r}")
-    if not math.isfinite(v):
-        _fail(path, f"must be finite, got {v}")
-    if gt is not None and not v > gt:
-        _fail(path, f"must be > {gt}, got {v}")
-    if ge is not None and not v >= ge:
-        _fail(path, f"must be >= {ge}, got {v}")
-    if le is not None and not v <= le:
-        _fail(path, f"must be <= {le}, got {v}")
-    return float(v)
-
-
-def _choice(v, path, choices):
-    if not isinstance(v, str) or v not in choices:
-        _fail(path, f"must be one of {', '.join(choices)}, got {v!r}")
-    return v
-
-
-_PSO_RULES: dict[str, Callable[[Any, str], Any]] = {
-    "particles": lambda v, p: _int(v, p, 1),
-    "iterations": lambda v, p: _int(v, p, 1),
-    "w1": lambda v, p: _float(v, p),
-    "w2": lambda v, p: _float(v, p),
-    "n": lambda v, p: _float(v, p, gt=0),
-    "c1i": lambda v, p: _float(v, p, ge=0),
-    "c1f": lambda v, p: _float(v, p, ge=0),
-    "c2i": lambda v, p: _float(v, p, ge=0),
-    "c2f": lambda v, p: _float(v, p, ge=0),
-    "boundary": lambda v, p: _choice(v, p, BOUNDARY_RULES),
-    "v_max_fraction": lambda v, p: _float(v, p, gt=0, nullable=True),
-    "init_velocity_fraction": lambda v, p: _float(v, p, ge=0),
-}
-_GA_RULES: dict[str, Callable[[Any, str], Any]] = {
-    "population": lambda v, p: _int(v, p, 2),
-    "generations": lambda v, p: _int(v, p, 1),
-    "elite": lambda v, p: _int(v, p, 0),
-    "tournament": lambda v, p: _int(v, p, 1),
-    "crossover": lambda v, p: _choice(v, p, CROSSOVERS),
-    "crossover_prob": lambda v, p: _float(v, p, ge=0, le=1),
-    "eta_c": lambda v, p: _float(v, p, ge=0),
-    "blend_alpha": lambda v, p: _float(v, p, ge=0),
-    "mutation": lambda v, p: _choice(v, p, MUTATIONS),
-    "mutation_prob": lambda v, p: _float(v, p, ge=0, le=1, nullable=True),
-    "eta_m": lambda v, p: _float(v, p, ge=0),
-    "mutation_scale": lambda v, p: _float(v, p, gt=0),
-}
+    fail(path, problem)
 
 
 def _mapping(v, path) -> Mapping:
@@ -231,16 +190,6 @@ def _mapping(v, path) -> Mapping:
     return v
 
 
-def _section(data, path, rules) -> dict:
-    data = _mapping(data, path)
-    out = {}
-    for k, v in data.items():
-        if k not in rules:
-            _fail(f"{path}.{k}", f"unknown key (expected one of: {', '.join(sorted(rules))})")
-        out[k] = rules[k](v, f"{path}.{k}")
-    return out
-
-
 def _bounds(data, path, base: dict) -> dict:
     data = _mapping(data, path)
     out = dict(base)
@@ -248,13 +197,7 @@ def _bounds(data, path, base: dict) -> dict:
         kp = f"{path}.{k}"
         if k not in GAIN_NAMES:
             _fail(kp, f"unknown key (expected one of: {', '.join(GAIN_NAMES)})")
-        if not isinstance(v, (list, tuple)) or len(v) != 2:
-            _fail(kp, f"expected [low, high], got {v!r}")
-        lo = _float(v[0], f"{kp}[0]", ge=0)
-        hi = _float(v[1], f"{kp}[1]")
-        if not lo < hi:
-            _fail(kp, f"low must be < high, got [{lo}, {hi}]")
-        out[k] = (lo, hi)
+        out[k] = bounds_pair(v, kp, GAIN_BOX_RANGE)
     return out
 
 
@@ -264,39 +207,36 @@ def parse_tuning(data: Mapping | None, path: str = "tuning",
     base = base or TuningSettings()
     if data is None:
         return base
-    data = _mapping(data, path)
-    top = {"trials", "seed", "horizon", "bounds", "pso", "ga"}
+    data = dict(_mapping(data, path))
     kw: dict[str, Any] = {}
-    for k, v in data.items():
-        kp = f"{path}.{k}"
-        if k not in top:
-            _fail(kp, f"unknown key (expected one of: {', '.join(sorted(top))})")
-        if k == "trials":
-            kw[k] = _int(v, kp, 1)
-        elif k == "seed":
-            kw[k] = _int(v, kp, 0)
-        elif k == "horizon":
-            kw[k] = _float(v, kp, gt=0, nullable=True)
-        elif k == "bounds":
-            kw[k] = _bounds(v, kp, base.bounds)
-        elif k == "pso":
-            kw[k] = dataclasses.replace(base.pso, **_section(v, kp, _PSO_RULES))
-        elif k == "ga":
-            kw[k] = dataclasses.replace(base.ga, **_section(v, kp, _GA_RULES))
-    settings = dataclasses.replace(base, **kw)
+    if "bounds" in data:
+        kw["bounds"] = _bounds(data.pop("bounds"), f"{path}.bounds", base.bounds)
+    for k in ("pso", "ga"):
+        if k in data:
+            sub = data.pop(k)
+            kw[k] = build(type(getattr(base, k)), _mapping(sub, f"{path}.{k}"), f"{path}.{k}",
+                          base=getattr(base, k))
+    settings = dataclasses.replace(build(TuningSettings, data, path, base=base), **kw)
     check_settings(settings, path)
     return settings
 
 
-def check_settings(s: TuningSettings, path: str = "tuning") -> None:
-    """Cross-field checks (also after command-line overrides)."""
-    if not 0 <= s.ga.elite < s.ga.population:
+def check_settings(s: TuningSettings, path: str = "tuning", algos: Sequence[str] = ALGORITHMS) -> None:
+    """Cross-field checks of the algorithms that run (also after command-line overrides)."""
+    if "ga" in algos and not s.ga.elite < s.ga.population:
         _fail(f"{path}.ga.elite", f"must be < ga.population ({s.ga.population}), got {s.ga.elite}")
+    for algo in algos:
+        if s.budget(algo) > MAX_EVALUATIONS:
+            what = "pso.particles x (pso.iterations + 1)" if algo == "pso" else \
+                "ga.population x (ga.generations + 1)"
+            _fail(f"{path}.{algo}", f"{what} = {s.budget(algo)} closed loops per trial exceeds the "
+                  f"budget of {MAX_EVALUATIONS}")
 
 
 # ---- configuration of a study -----------------------------------------------------------
 def study_config(config_path: str | Path | None = None, *, defaults: str | Path | None = None,
-                 horizon: float | None = None, **overrides) -> tuple[Config, TuningSettings]:
+                 horizon: float | None = None, algos: Sequence[str] = ALGORITHMS,
+                 **overrides) -> tuple[Config, TuningSettings]:
     """The run configuration and validated tuning settings of a study.
 
     Sources in order: built-in defaults, ``configs/cases/case2.yaml`` (the nominal
@@ -331,13 +271,12 @@ def study_config(config_path: str | Path | None = None, *, defaults: str | Path 
             settings = dataclasses.replace(settings, **{k: over[k]})
     if horizon is not None:
         settings = dataclasses.replace(settings, horizon=float(horizon))
-    if settings.ga.population < 2:
+    if "ga" in algos and settings.ga.population < 2:
         _fail("--particles", "the GA needs a population of at least 2")
-    check_settings(settings)
+    check_settings(settings, algos=algos)
     if settings.horizon is not None:
-        steps = settings.horizon / cfg.controller.ts
-        if round(steps) < 1:
-            _fail("tuning.horizon", f"shorter than one control period ({cfg.controller.ts} s)")
+        check_run_length(settings.horizon, cfg.controller.ts,
+                         "--horizon" if horizon is not None else "tuning.horizon", cfg.simulation.substeps)
         cfg = dataclasses.replace(
             cfg, simulation=dataclasses.replace(cfg.simulation, duration=settings.horizon))
     return cfg, settings
