@@ -80,20 +80,33 @@ def adaptation_figure(tr: Trace, path: Path, title: str) -> Path:
     return _save(fig, path)
 
 
+#: the paper's published case-2 gains (kp, kd, ki), the default of cases 2 and 3
+PAPER_GAINS = (408.89, 246.98, 13.87)
+
+
+def gains_label(tr: Trace) -> str:
+    """Which gains a run used, for a figure title: the paper's, or the values themselves."""
+    g = tr.config.controller.gains
+    values = f"kp={g.kp:.5g} kd={g.kd:.5g} ki={g.ki:.5g}"
+    return f"paper's gains {values}" if (g.kp, g.kd, g.ki) == PAPER_GAINS else f"gains {values}"
+
+
 def case_figures(tr: Trace, case: int | None, out: Path) -> list[Path]:
-    """The figure set of a case, named after the paper's figures."""
+    """The figure set of a case, named after the paper's figures; titles say which gains ran."""
     out.mkdir(parents=True, exist_ok=True)
     if case == 2:
+        label = gains_label(tr)
         return [
-            tracking_figure(tr, out / "fig9_tracking.png", "Tracking with PSO gains (Fig. 9)"),
-            voltage_figure(tr, out / "fig9b_voltages.png", "Motor voltages, PSO gains"),
-            adaptation_figure(tr, out / "fig9c_adaptation.png", "Adaptive parameters, PSO gains"),
+            tracking_figure(tr, out / "fig9_tracking.png", f"Tracking, {label} (Fig. 9)"),
+            voltage_figure(tr, out / "fig9b_voltages.png", f"Motor voltages, {label}"),
+            adaptation_figure(tr, out / "fig9c_adaptation.png", f"Adaptive parameters, {label}"),
         ]
     if case == 3:
+        label = gains_label(tr)
         return [
-            tracking_figure(tr, out / "fig10_tracking.png", "Tracking under disturbance (Fig. 10)"),
-            voltage_figure(tr, out / "fig11_voltages.png", "Motor voltages under disturbance (Fig. 11)"),
-            adaptation_figure(tr, out / "fig11b_adaptation.png", "Adaptive parameters under disturbance"),
+            tracking_figure(tr, out / "fig10_tracking.png", f"Tracking under disturbance, {label} (Fig. 10)"),
+            voltage_figure(tr, out / "fig11_voltages.png", f"Motor voltages under disturbance, {label} (Fig. 11)"),
+            adaptation_figure(tr, out / "fig11b_adaptation.png", f"Adaptive parameters under disturbance, {label}"),
         ]
     return [
         reference_figure(tr, out / "fig3_reference.png"),

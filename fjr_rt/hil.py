@@ -63,6 +63,7 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
                *(["--duration", str(duration)] if duration else []), *(controller_args or [])]
     stderr = subprocess.DEVNULL if quiet else None
     emu = subprocess.Popen(emu_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
+    ctl = None
     try:
         time.sleep(0.3)  # let the emulator join the bus before the controller's first frames
         ctl = subprocess.Popen(ctl_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
@@ -72,9 +73,16 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
         except subprocess.TimeoutExpired:
             ctl.send_signal(signal.SIGTERM)
             ctl_status = ctl.wait(timeout=10)
-    except BaseException:
-        for p in (emu,):
-            p.kill()
+    except BaseException:  # Ctrl-C or SIGTERM: stop both the way a user would (their records close)
+        for p in (ctl, emu):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in (ctl, emu):
+            if p is not None:
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
         raise
     emu.send_signal(signal.SIGTERM)
     try:

@@ -381,8 +381,8 @@ class Suite:
                     row, ctl, emu = standard_row(
                         name, f"frame loss {arrow}", f"{r:.0%}, watchdog {'3' if bus is None else '50'} periods",
                         p.out, self.clean.get(label), st)
-                    ok = ctl.summary.get("state") in ("fault", "stopping") and emu.summary
-                    row.verdict = ("completed" if ctl.summary.get("state") == "stopping" else
+                    ok = ctl.summary.get("state") in ("fault", "stopped") and emu.summary
+                    row.verdict = ("completed" if ctl.summary.get("state") == "stopped" else
                                    "failed safe (designed watchdog)" if ok else "CHECK: no summary")
                     self.add(row)
 

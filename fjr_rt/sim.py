@@ -73,7 +73,9 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
     """Run ``steps`` control periods; fill ``trace`` (steps + 1, N_TRACE) if it has rows.
 
     Returns (cost CF, steps completed, diverged flag). CF = (1/T) sum Ts (E1^2 + E2^2)
-    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts.
+    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts. A state leaving the
+    envelope or a non-finite controller output (command or theta_md) is divergence: the
+    cost is DIVERGED_COST.
     """
     return closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace,
                             np.zeros(0))
@@ -136,6 +138,12 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
         if want_stats:
             max_e1 = max(max_e1, abs(e1))
             max_e2 = max(max_e2, abs(e2))
+        # a non-finite controller output (e.g. gains so large the state overflows) is
+        # divergence, not a silent 0 V on the bus
+        if not (math.isfinite(u[0]) and math.isfinite(u[1])
+                and math.isfinite(diag[0, 3]) and math.isfinite(diag[1, 3])):
+            diverged = True
+            break
         if k == steps:
             break
         acc += ts * (e1 * e1 + e2 * e2)

@@ -17,9 +17,9 @@ BAD = {
     "duplicate": ("controller:\n  ts: 0.001\n  ts: 0.002\n", "controller.ts", "duplicate key"),
     "python_tag": ("controller: !!python/object/apply:os.system [echo pwned]\n", "controller",
                    "unsupported YAML tag"),
-    "negative_mass": ("plant:\n  links:\n    m2: -8.0\n", "plant.links.m2", "must be > 0"),
+    "negative_mass": ("plant:\n  links:\n    m2: -8.0\n", "plant.links.m2", "must be in (0, 1e4]"),
     "negative_inductance": ("plant:\n  motor:\n    L: [0.001, -0.001]\n", "plant.motor.L",
-                            "must be > 0"),
+                            "must be in (0, 10]"),
 }
 
 

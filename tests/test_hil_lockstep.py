@@ -55,7 +55,7 @@ def test_lockstep_two_processes_equal_offline_bit_for_bit(case, procs, hil_bus, 
 
     s = ctl.summary()
     assert s["cycles_recorded"] == steps + 1 == len(c)
-    assert s["state"] == "stopping" and s["fault_reason"] is None
+    assert s["state"] == "stopped" and s["fault_reason"] is None
     es = emu.summary()
     assert es["latches"] == 0 and es["stop_signal"] == "SIGTERM"
     for d in (s, es):  # nothing rejected on a clean lock-step run

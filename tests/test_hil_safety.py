@@ -300,7 +300,7 @@ def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
     assert emu.wait(30) == 0, emu.stderr()
     for p, sig in ((ctl, ctl_sig), (emu, emu_sig)):
         s = p.summary()
-        assert s["stop_signal"] == sig and s["state"] == "stopping" and s["fault_reason"] is None
+        assert s["stop_signal"] == sig and s["state"] == "stopped" and s["fault_reason"] is None
         assert p.events()[-1]["event"] == "stop"
         assert len(p.frames()) == s["frames_logged"]
     _assert_zero_commands_at_end(ctl)

@@ -93,7 +93,7 @@ def test_loss_5pct_realtime_completes_or_fails_safe(tmp_path):
                   controller_args=["--fault", "drop=0.05,seed=2"])
     ctl, emu = res.controller, res.emulator
     assert res.controller_status in (0, 3) and res.emulator_status == 0
-    assert ctl["state"] in ("stopping", "fault")
+    assert ctl["state"] in ("stopped", "fault")
     if ctl["state"] == "fault":
         assert ctl["fault_reason"] in ("feedback_timeout", "invalid_data")
     f = ctl["faults"]
@@ -216,7 +216,7 @@ def test_lockstep_pair_runs_unprivileged(tmp_path_factory):
                            timeout=900, cwd=str(base))
         assert p.returncode == 0, p.stderr[-2000:]
         c_status, e_status, state, cycles = json.loads(p.stdout.strip().splitlines()[-1])
-        assert (c_status, e_status, state) == (0, 0, "stopping") and cycles == 201
+        assert (c_status, e_status, state) == (0, 0, "stopped") and cycles == 201
         owner = os.stat(base / "run" / "controller" / "trace.csv").st_uid
         if os.geteuid() == 0:
             import pwd

@@ -17,37 +17,32 @@ import time
 from pathlib import Path
 
 from ..config import ConfigError
-from .common import run_cli
+from .common import Parser, check_out_dir, ranged, run_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fjr-compare", description=__doc__,
+    ap = Parser(prog="fjr-compare", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", help="YAML overlay with a compare: section (over configs/compare.yaml)")
     ap.add_argument("--tune", action="store_true", help="tune the controllers first (PSO) and write their gains")
     ap.add_argument("--controllers", nargs="+", metavar="NAME", help="subset of compare.controllers")
     ap.add_argument("--costs", nargs="+", choices=("cf", "effort"), help="costs to tune for / compare")
-    ap.add_argument("--particles", type=int, help="PSO swarm size (same for every controller)")
-    ap.add_argument("--iterations", type=int, help="PSO iterations (same for every controller)")
-    ap.add_argument("--pso-seed", type=int, help="PSO seed (same for every controller)")
+    ap.add_argument("--particles", type=ranged("[1, 1000]", True), help="PSO swarm size, 1..1000 (same for every controller)")
+    ap.add_argument("--iterations", type=ranged("[1, 1e5]", True), help="PSO iterations, 1..100000 (same for every controller)")
+    ap.add_argument("--pso-seed", type=ranged("[0, 1e18]", True), help="PSO seed, 0..1e18 (same for every controller)")
     ap.add_argument("--gains-dir", help="where the tuned gains are written and read (default configs/gains)")
     ap.add_argument("--entry", action="append", default=[], metavar="LABEL=FILE",
                     help="compare this gains/config overlay (repeatable; replaces the default entries)")
     ap.add_argument("--no-paper", action="store_true", help="leave out the AFC with the paper's gains")
     ap.add_argument("--no-compare", action="store_true", help="skip the case 1-3 comparison")
     ap.add_argument("--montecarlo", action="store_true", help="run the Monte-Carlo robustness study")
-    ap.add_argument("--draws", type=int, help="Monte-Carlo draws (default 100)")
-    ap.add_argument("--seed", type=int, help="Monte-Carlo seed")
-    ap.add_argument("--duration", type=float, help="horizon in s for everything (default the 20 s reference)")
-    ap.add_argument("--out", help="output directory (default docs/figures/compare)")
+    ap.add_argument("--draws", type=ranged("[1, 1e5]", True), help="Monte-Carlo draws, 1..100000 (default 100)")
+    ap.add_argument("--seed", type=ranged("[0, 1e18]", True), help="Monte-Carlo seed, 0..1e18")
+    ap.add_argument("--duration", type=ranged("(0, 1e5]"), help="horizon in s for everything, in (0, 1e5] (default the 20 s reference)")
+    ap.add_argument("--out", help="output directory (default runs/compare; the committed figures: "
+                                  "make compare-figures = --out docs/figures/compare)")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     return ap
-
-
-def _positive(name: str, value):
-    if value is not None and value <= 0:
-        raise ConfigError(f"--{name}: must be > 0, got {value}")
-    return value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,10 +54,10 @@ def main(argv: list[str] | None = None) -> int:
         from .. import compare as C
 
         s = C.load_settings(args.config)
-        _positive("particles", args.particles)
-        _positive("iterations", args.iterations)
-        _positive("draws", args.draws)
-        _positive("duration", args.duration)
+        if args.duration is not None:
+            from ..config import check_run_length, load_config
+
+            check_run_length(args.duration, load_config(case=1).controller.ts, "--duration")
         changes = {}
         if args.particles:
             changes["particles"] = args.particles
@@ -84,6 +79,9 @@ def main(argv: list[str] | None = None) -> int:
             changes["controllers"] = {c: s.controllers[c] for c in args.controllers}
         s = dataclasses.replace(s, **changes)
         out = Path(args.out).resolve() if args.out else s.out
+        check_out_dir(out)
+        if args.tune:
+            check_out_dir(s.gains_dir, "--gains-dir")
         log = lambda msg: print(msg, flush=True)  # noqa: E731
 
         if args.tune:
@@ -135,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                 log(f"  figure  {p}")
         return 0
 
-    return run_cli("fjr-compare", body)
+    return run_cli("fjr-compare", body, out=lambda: Path(args.out) if args.out else None)
 
 
 if __name__ == "__main__":

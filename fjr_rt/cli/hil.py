@@ -3,16 +3,35 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+from pathlib import Path
 
-import numpy as np
+from .common import EXIT_CONFIG, Parser, check_out_dir, ranged, run_cli
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM stops fjr-hil like Ctrl-C: both processes are stopped (SIGTERM) and waited for."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fjr-hil", description=__doc__)
-    ap.add_argument("--case", type=int, choices=(1, 2, 3), default=1)
-    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    ap.add_argument("--duration", type=float, help="s (default: the case's 20 s)")
+    ap = Parser(prog="fjr-hil", description=__doc__,
+                epilog="The bus: SocketCAN vcan0 when it exists, else python-can udp_multicast on a "
+                       "private loopback group. Exit status: 0 both processes stopped cleanly, 2 "
+                       "configuration or usage error (nothing started), 1 a process failed.")
+    ap.add_argument("--case", type=int, choices=(1, 2, 3), default=1,
+                    help="simulation case (docs/model.md §5): 1 hand-set gains, nominal plant; 2 the "
+                         "paper's published gains (tuned ones: --gains configs/gains/pso_best.yaml); "
+                         "3 case 2 with disturbances and a perturbed plant (default 1)")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                    help="lockstep: one SYNC per control period, the trajectory equals fjr-sim bit for "
+                         "bit; realtime: both processes on wall-clock periods (default lockstep)")
+    ap.add_argument("--duration", type=ranged("(0, 1e5]"), metavar="S",
+                    help="run length in s, in (0, 1e5] (default: the case's 20 s)")
     ap.add_argument("--out", help="run directory (default runs/hil-caseN-MODE)")
     ap.add_argument("--config", action="append", default=[], help="YAML overlay for both processes")
     ap.add_argument("--gains", help="gains file for the controller")
@@ -23,18 +42,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from ..config import ConfigError, load_config
-    from ..hil import read_trace, run_hil
-    from ..metrics import Summary, format_summary
-    from ..runtime.timing import format_timing
+    from ..config import ConfigError, check_run_length, load_config
+    from ..runtime.options import runtime_options
 
     extra = [a for c in args.config for a in ("--config", c)]
-    try:  # fail fast, in one line, on a bad configuration
+    out = Path(args.out or f"runs/hil-case{args.case}-{args.mode}")
+    try:  # fail fast, in one line, on a bad configuration: before either process starts
         cfg = load_config(*args.config, args.gains, case=args.case)
+        runtime_options(cfg)
+        if args.duration is not None:
+            check_run_length(args.duration, cfg.controller.ts, "--duration", cfg.simulation.substeps)
+        check_out_dir(out)
     except ConfigError as exc:
         print(f"fjr-hil: config error: {exc}", file=sys.stderr)
-        return 2
-    res = run_hil(args.case, args.mode, args.out, args.duration, extra_args=extra,
+        return EXIT_CONFIG
+    return run_cli("fjr-hil", lambda: _run(args, cfg, extra, out), out=lambda: out)
+
+
+def _run(args, cfg, extra, out) -> int:
+    from ..hil import read_trace, run_hil
+    from ..metrics import Summary, format_summary
+    from ..runtime.node import format_counts
+    from ..runtime.timing import format_timing
+
+    _interrupt_on_sigterm()
+    res = run_hil(args.case, args.mode, out, args.duration, extra_args=extra + ["--quiet"],
                   controller_args=(["--gains", args.gains] if args.gains else []))
     ctl, emu = res.controller, res.emulator
     print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}")
@@ -46,8 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         if d.get("timing"):
             print(format_timing(name, d["timing"]))
             rx = d.get("frames_received", {}).get("counts", {})
-            print(f"  {'':<10} frames sent {d.get('frames_sent_total', 0)}, received "
-                  + ", ".join(f"{k} {v}" for k, v in rx.items() if v)
+            print(f"  {'':<10} frames sent {d.get('frames_sent_total', 0)}, received {format_counts(rx)}"
                   + f"; state {d.get('state')}" + (f" ({d['fault_reason']})" if d.get("fault_reason") else ""))
     if args.mode == "lockstep" and not args.no_check and res.ok:
         from ..sim import simulate

@@ -1,6 +1,6 @@
 """fjr-tune: PSO / GA tuning of the outer-loop gains (kp, kd, ki): Table 2, Figs. 7-8.
 
-Tunes on the nominal plant (case 2 configuration) by minimizing CF of SYSTEM.md §5
+Tunes on the nominal plant (case 2 configuration) by minimizing CF of docs/model.md §4
 over the horizon (20 s), `--trials` independent times per algorithm. Writes, in
 --out: results.json (after every trial), table2.md, fig7_convergence.png,
 fig8_gains.png and best_gains.yaml (usable as `fjr-sim --case 2 --gains FILE`).
@@ -13,58 +13,28 @@ import shlex
 import sys
 from pathlib import Path
 
-from .common import EXIT_CONFIG, run_cli
-
-
-def _int_at_least(low: int):
-    """argparse type: an integer >= ``low``."""
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"must be >= {low}, got {v}")
-        return v
-
-    return parse
-
-
-_positive_int = _int_at_least(1)
-_nonnegative_int = _int_at_least(0)
-
-
-def _positive_float(text: str) -> float:
-    import math
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return v
+from .common import EXIT_CONFIG, Parser, check_out_dir, ranged, run_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = Parser(
         prog="fjr-tune", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Defaults of the optimizer constants: configs/tuning.yaml (the paper's values). "
                "Same --seed => same results whatever --workers or --cluster.")
     ap.add_argument("--algo", choices=("pso", "ga", "both"), default="both",
                     help="algorithm(s) to run (default both)")
-    ap.add_argument("--trials", type=_positive_int, help="trials per algorithm (config: 20)")
-    ap.add_argument("--seed", type=_nonnegative_int,
-                    help="study seed; trial seeds are derived from it (config: 1)")
-    ap.add_argument("--workers", type=_positive_int,
+    ap.add_argument("--trials", type=ranged("[1, 1e4]", True), help="trials per algorithm, 1..10000 (config: 20)")
+    ap.add_argument("--seed", type=ranged("[0, 1e18]", True),
+                    help="study seed, 0..1e18; trial seeds are derived from it (config: 1)")
+    ap.add_argument("--workers", type=ranged("[1, 1024]", True),
                     help="numba threads evaluating the swarm (default: all cores; 1 = serial)")
-    ap.add_argument("--iterations", type=_positive_int,
-                    help="PSO iterations and GA generations (config: 100)")
-    ap.add_argument("--particles", type=_positive_int,
-                    help="PSO swarm size and GA population (config: 20)")
-    ap.add_argument("--horizon", type=_positive_float,
-                    help="CF horizon in seconds, for quick runs (default: simulation.duration, 20 s)")
+    ap.add_argument("--iterations", type=ranged("[1, 1e5]", True),
+                    help="PSO iterations and GA generations, 1..100000 (config: 100)")
+    ap.add_argument("--particles", type=ranged("[1, 1000]", True),
+                    help="PSO swarm size and GA population, 1..1000 (the GA needs >= 2; config: 20)")
+    ap.add_argument("--horizon", type=ranged("(0, 1e5]"),
+                    help="CF horizon in seconds, in (0, 1e5], for quick runs (default: simulation.duration, 20 s)")
     ap.add_argument("--config", help="YAML overlay (tuning: section, plant/controller/simulation)")
     ap.add_argument("--out", default="runs/tune", help="output directory (default runs/tune)")
     ap.add_argument("--resume", action="store_true",
@@ -121,10 +91,11 @@ def main(argv: list[str] | None = None) -> int:
                 print("wrote " + ", ".join(str(p) for p in paths))
                 return 0
 
+            algos = ALGORITHMS if args.algo == "both" else (args.algo,)
             cfg, settings = study_config(
                 args.config, horizon=args.horizon, trials=args.trials, seed=args.seed,
-                particles=args.particles, iterations=args.iterations)
-            algos = ALGORITHMS if args.algo == "both" else (args.algo,)
+                particles=args.particles, iterations=args.iterations, algos=algos)
+            check_out_dir(out)
             study = Study(cfg, settings, out, algos, command=command)
             kept = study.load(args.resume, force=args.force)
         except (StudyError, FileNotFoundError) as exc:
@@ -176,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         print("wrote " + ", ".join(str(p) for p in [study.results_path, *paths]))
         return 0
 
-    return run_cli("fjr-tune", body)
+    return run_cli("fjr-tune", body, out=lambda: Path(args.out))
 
 
 if __name__ == "__main__":

@@ -166,6 +166,11 @@ class ControllerNode(BusNode):
         self.theta_d[1] = reference(t, self.amp[1], self.half_period)
         controller_step_inplace(self.kind, self.st, self.theta, self.theta_m, self.ia, self.theta_d,
                                 self.cp, self.u, self.diag)
+        if not (math.isfinite(self.u[0]) and math.isfinite(self.u[1])
+                and math.isfinite(self.diag[0, 3]) and math.isfinite(self.diag[1, 3])):
+            # the offline loop's divergence rule: never a NaN (or a silent 0 V) on the bus
+            self.fault("envelope_exceeded", detail=k, why=f"non-finite controller output at cycle {k}")
+            return
         command_on_bus(self.u, self.q, self.quant, self.u_bus)
         if k < self.steps:
             self._send_command(k)
@@ -202,6 +207,7 @@ class ControllerNode(BusNode):
         if self.state == "fault":
             return
         self.fault_reason = reason
+        self.fault_why = info.get("why")
         self.set_state("fault", reason=reason, detail=detail, **info)
         self.safe_stop_commands()
         self.emergency(reason, detail)
@@ -216,7 +222,8 @@ class ControllerNode(BusNode):
                 return False
             t = now()
             if t > deadline:
-                self.fault("startup_timeout", why="no emulator heartbeat")
+                self.fault("startup_timeout",
+                           why=f"no emulator heartbeat within bus.startup_timeout = {self.opts.startup_timeout:g} s")
                 return False
             self.heartbeat(t)
             self.pump(min(t + 0.02, deadline))
@@ -279,7 +286,7 @@ class ControllerNode(BusNode):
         for k in range(self.steps + 1):
             self.control(k, 0.0, 0.0)
             self.rec.maybe_flush()
-            if k == self.steps or self.stop_requested:
+            if k == self.steps or self.stop_requested or self.state == "fault":
                 break
             self._sync_time = now()
             self.send(SYNC, cycle=k + 1)
@@ -346,6 +353,7 @@ class ControllerNode(BusNode):
             self.set_state("stopping", signal=self.stop_requested)
             self.safe_stop_commands()
             self.heartbeat(now(), force=True)
+            self.set_state("stopped")  # the last state on the bus was stopping; the run is over
         n = self.cycles_done
         summary = self.base_summary()
         summary.update({"steps": self.steps, "cycles_recorded": n, "ts": self.ts,

@@ -18,6 +18,7 @@ after its arrival (zero-order hold), and publishes feedback every control period
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -140,6 +141,8 @@ class EmulatorNode(BusNode):
                 self.lockstep_step(values[self._i_sync])
         elif name == HEARTBEAT_CONTROLLER:
             i_nonce, i_state, i_mode = self._i_hb
+            if self.peer.nonce is None:
+                print(f"fjr-emulator: controller {values[i_nonce]:08x} joined", file=sys.stderr, flush=True)
             if self.peer.update(values[i_nonce], values[i_state], values[i_mode], t):
                 self.rec.event("peer_restarted", nonce=f"{values[i_nonce]:08x}")
                 self.latch("peer_restarted", values[i_nonce])
@@ -164,6 +167,7 @@ class EmulatorNode(BusNode):
             self.latch("envelope_exceeded")
             self.set_state("fault", reason="envelope_exceeded")
             self.fault_reason = "envelope_exceeded"
+            self.fault_why = f"plant state outside plant.envelope at t = {t0 + h:.4g} s"
             return False
         return True
 
@@ -251,6 +255,8 @@ class EmulatorNode(BusNode):
         step = 0
         while not self.stop_requested and self.state != "fault":
             self.pump(grid.deadline)
+            if self.stop_requested:
+                break
             t_wake = now()
             if end is not None and t_wake > end:
                 break
@@ -299,6 +305,7 @@ class EmulatorNode(BusNode):
                 self._run_realtime()
         except BusDown as exc:
             self.fault_reason = "bus_error"
+            self.fault_why = str(exc)
             self.set_state("fault", reason="bus_error", why=str(exc))
             self.u_applied[:] = 0.0
         return self.finish()
@@ -308,6 +315,7 @@ class EmulatorNode(BusNode):
         if self.state != "fault":
             self.set_state("stopping", signal=self.stop_requested)
             self.heartbeat(now(), force=True)
+            self.set_state("stopped")  # the last state on the bus was stopping; the run is over
         summary = self.base_summary()
         summary.update({"steps": self.steps_done, "t_sim": self.t_sim, "commands": self.commands,
                         "latches": self.latches, "latched": self.latched,

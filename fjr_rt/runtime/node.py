@@ -22,6 +22,9 @@ MODE_CODES = {name: code for code, name in RUN_MODES.items()}
 
 EXIT_OK = 0
 EXIT_FAULT = 3
+#: longest single wait for a frame, s: a stop request is acted on within this (whatever the
+#: control period), well inside the 100 ms a process has to answer SIGTERM
+POLL_MAX = 0.02
 
 
 class BusNode:
@@ -40,6 +43,7 @@ class BusNode:
         self.mode = mode
         self.state = "boot"
         self.fault_reason: str | None = None
+        self.fault_why: str | None = None  # the reason's explanation, for the console
         self.sent: Counter[str] = Counter()
         self.send_errors = 0
         self.stats = CycleStats()
@@ -167,8 +171,10 @@ class BusNode:
     def pump(self, until: float) -> None:
         """Handle frames until monotonic time ``until``; at the deadline, drain what is queued."""
         while True:
+            if self.stop_requested:  # SIGINT/SIGTERM: answered within POLL_MAX, whatever the period
+                return
             remaining = until - time.monotonic()
-            name, values, t = self.poll(remaining if remaining > 0 else 0.0)
+            name, values, t = self.poll(min(remaining, POLL_MAX) if remaining > 0 else 0.0)
             if name is not None:
                 self.handle(name, values, t)
             elif remaining <= 0 and self.rx_empty:  # drained (not just an echo or a reject)
@@ -189,8 +195,7 @@ class BusNode:
     def timing_report(self) -> str:
         s = self.stats.summary()
         rx = self.rx.stats()["counts"]
-        frames = (f"  {'':<10} frames sent {sum(self.sent.values())}, received "
-                  + ", ".join(f"{k} {v}" for k, v in rx.items() if v))
+        frames = f"  {'':<10} frames sent {sum(self.sent.values())}, received {format_counts(rx)}"
         return format_timing(self.role, s) + "\n" + frames
 
     def base_summary(self) -> dict:
@@ -210,6 +215,12 @@ class BusNode:
             # what a fjr_rt.faults.FaultInjectingBus injected (None without --fault)
             "faults": _fault_stats(self.bus),
         }
+
+
+def format_counts(counts: dict) -> str:
+    """``valid 2000, bad_crc 3`` (non-zero counters only), or ``nothing``."""
+    shown = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
+    return shown or "nothing"
 
 
 def _fault_stats(bus: can.BusABC) -> dict | None:

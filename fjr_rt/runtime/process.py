@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..config import ConfigError, load_config
+from ..cli.common import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
+from ..config import ConfigError, check_run_length, load_config
 from ..protocol.busload import bus_load
 from .busio import add_bus_arguments, bus_config, describe, open_bus
 from .options import runtime_options
@@ -31,7 +32,7 @@ def _busload_line() -> str:
 
 
 def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = Parser(
         prog=prog,
         description=("Robot emulator: the plant, drives and sensors on a CAN bus." if role == "emulator"
                      else "Controller: adaptive fuzzy inner loop, PID outer loop, on a CAN bus."),
@@ -39,78 +40,115 @@ def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
     )
     add_bus_arguments(ap)
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
-                    help="timing mode (SYSTEM.md §7)")
+                    help="lockstep: one SYNC per control period, deterministic (= fjr-sim bit for bit); "
+                         "realtime: wall-clock periods on absolute deadlines (docs/model.md §6)")
     ap.add_argument("--case", type=int, choices=(1, 2, 3), help="case configuration (configs/cases)")
     ap.add_argument("--config", action="append", default=[], help="YAML overlay (repeatable)")
     if role == "controller":
         ap.add_argument("--gains", help="YAML gains file (e.g. from fjr-tune), applied last")
-    ap.add_argument("--duration", type=float,
-                    help="run length, s (controller default: the config's simulation.duration; "
+    ap.add_argument("--duration", type=ranged("(0, 1e5]"), metavar="S",
+                    help="run length, s, in (0, 1e5] and at most 5 368 709 control periods "
+                         "(controller default: the config's simulation.duration; "
                          "emulator default: until SIGINT/SIGTERM)")
     ap.add_argument("--out", help=f"run directory (default runs/{role}-<time>)")
-    ap.add_argument("--cpu", type=int, help="pin to this CPU (real-time mode)")
+    ap.add_argument("--cpu", type=ranged(f"[0, {max(os.cpu_count() or 1, 1) - 1}]", integer=True),
+                    help="pin to this CPU (real-time mode), 0 .. cores - 1")
     ap.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO/mlockall")
     ap.add_argument("--fault", action="append", default=[], metavar="SPEC",
                     help="fault injection on this process's bus, e.g. drop=0.05,seed=1 (see fjr_rt.faults)")
+    ap.add_argument("--quiet", action="store_true",
+                    help="no timing report at exit (fjr-hil prints both processes' reports itself)")
     return ap
+
+
+#: what to do about a FAULT reported at the end of a run (printed after its reason)
+FAULT_HINTS = {
+    "startup_timeout": "no peer answered; is the other process running on the same bus "
+                       "(same -i/-c/--bus-kwargs)? fjr-hil starts both",
+    "feedback_timeout": "the emulator's feedback stopped; a loaded or virtual host may need "
+                        "--config configs/bus/tolerant.yaml",
+    "command_timeout": "the controller's commands stopped",
+    "peer_restarted": "the peer restarted (new session nonce); start the pair again",
+}
+
+BUS_HINT = ("no SocketCAN here? use python-can's udp_multicast on both processes, e.g. "
+            "-i udp_multicast -c 239.255.0.1 --bus-kwargs port=43113, or fjr-hil, which picks a bus")
 
 
 def run_process(role: str, argv: list[str] | None = None) -> int:
     prog = f"fjr-{role}"
     args = build_parser(prog, role).parse_args(argv)
     bus = None
+    out = Path(args.out or f"runs/{role}-{time.strftime('%Y%m%d-%H%M%S')}")
     try:
         cfg = load_config(*args.config, getattr(args, "gains", None), case=args.case)
         opts = runtime_options(cfg)
+        if args.duration is not None:
+            check_run_length(args.duration, cfg.controller.ts, "--duration", cfg.simulation.substeps)
         ns = argparse.Namespace(**vars(args))
         if "interface" not in ns and opts.interface:
             ns.interface = opts.interface
         if "channel" not in ns and opts.channel:
             ns.channel = opts.channel
         bcfg = bus_config(ns)
-        if args.duration is not None and not args.duration > 0:
-            raise ConfigError(f"--duration: must be > 0, got {args.duration}")
         fault_specs = list(args.fault)
-        bus = open_bus(bcfg)
         if fault_specs:
-            from ..faults import FaultInjectingBus, parse_fault_spec
+            from ..faults import parse_fault_spec
 
-            bus = FaultInjectingBus(bus, parse_fault_spec(",".join(fault_specs)))
+            spec = parse_fault_spec(",".join(fault_specs))
+        check_out_dir(out)
+        try:
+            bus = open_bus(bcfg)
+        except ConfigError as exc:
+            raise ConfigError(f"{exc}; {BUS_HINT}" if bcfg.get("interface") == "socketcan" else str(exc)) from None
+        if fault_specs:
+            from ..faults import FaultInjectingBus
+
+            bus = FaultInjectingBus(bus, spec)
     except ConfigError as exc:
         print(f"{prog}: config error: {exc}", file=sys.stderr)
         if bus is not None:
             bus.shutdown()
-        return 2
-    out = Path(args.out or f"runs/{role}-{time.strftime('%Y%m%d-%H%M%S')}")
-    rec = RunRecorder(out, _columns(role), channel=str(bcfg.get("channel", "can0")))
-    rec.event("config", bus=describe(bcfg), case=args.case, mode=args.mode, pid=os.getpid())
-    if role == "controller":
-        from .controller_node import ControllerNode as Node
-    else:
-        from .emulator_node import EmulatorNode as Node
-    node = Node(bus, rec, cfg, opts, args.mode, args.duration)
-    node.install_signal_handlers()
-    if args.mode == "realtime" and not args.no_rt:
-        granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
-    else:
-        import gc
-
-        gc.collect()
-        gc.freeze()
-        granted = {"sched": "not requested", "gc": "frozen after start-up"}
-    rec.event("realtime", **granted)
-    print(f"{prog}: {args.mode} on {describe(bcfg)}, record in {out}; "
-          + ", ".join(f"{k}: {v}" for k, v in granted.items()), file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+    node = None
     try:
+        rec = RunRecorder(out, _columns(role), channel=str(bcfg.get("channel", "can0")))
+        rec.event("config", bus=describe(bcfg), case=args.case, mode=args.mode, pid=os.getpid())
+        if role == "controller":
+            from .controller_node import ControllerNode as Node
+        else:
+            from .emulator_node import EmulatorNode as Node
+        node = Node(bus, rec, cfg, opts, args.mode, args.duration)
+        node.install_signal_handlers()
+        if args.mode == "realtime" and not args.no_rt:
+            granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
+        else:
+            import gc
+
+            gc.collect()
+            gc.freeze()
+            granted = {"sched": "not requested", "gc": "frozen after start-up"}
+        rec.event("realtime", **granted)
+        print(f"{prog}: {args.mode} on {describe(bcfg)}, record in {out}; "
+              + ", ".join(f"{k}: {v}" for k, v in granted.items()), file=sys.stderr, flush=True)
+        if role == "emulator":
+            print(f"{prog}: waiting for a controller (fjr-controller with the same bus arguments); "
+                  "Ctrl-C stops", file=sys.stderr, flush=True)
         status = node.run()
+    except Exception as exc:  # noqa: BLE001 - one line; the traceback goes into the run directory
+        return internal_error(prog, exc, out)
     finally:
         try:
             bus.shutdown()
         except Exception:  # noqa: BLE001
             pass
-    print(node.timing_report(), file=sys.stderr, flush=True)
+    if not args.quiet:
+        print(node.timing_report(), file=sys.stderr, flush=True)
     if node.fault_reason:
-        print(f"{prog}: FAULT: {node.fault_reason}", file=sys.stderr, flush=True)
+        why = getattr(node, "fault_why", None)
+        hint = FAULT_HINTS.get(node.fault_reason)
+        print(f"{prog}: FAULT: {node.fault_reason}" + (f" ({why})" if why else "")
+              + (f"; {hint}" if hint else ""), file=sys.stderr, flush=True)
     return status
 
 

@@ -234,7 +234,7 @@ def test_lockstep_on_vcan0_equals_fjr_sim_bit_for_bit(lockstep_run, vcan_report)
     assert n == steps + 1, f"compared {n} cycles, expected {steps + 1}"
     assert (dth, du, dTh) == (0.0, 0.0, 0.0), f"max |dtheta| {dth}, |du| {du}, |dTheta| {dTh}"
     s, es = ctl.summary(), emu.summary()
-    assert s["state"] == "stopping" and s["fault_reason"] is None, s
+    assert s["state"] == "stopped" and s["fault_reason"] is None, s
     assert s["cycles_recorded"] == steps + 1
     assert es["latches"] == 0 and es["stop_signal"] == "SIGTERM", es
     for d in (s, es):
