@@ -63,7 +63,7 @@ simulation:
   duration: 20.0           # s; range (0, 1e5]
   substeps: 2              # RK4 steps per control period; range [1, 1000]
   quantize: true           # sensor and command quantization
-  reference:               # theta_d(t) = amplitude (1 - cos(pi t / half_period))
+  trajectory:              # theta_d(t) = amplitude (1 - cos(pi t / half_period))
     amplitude: [1.0, 1.0]  # rad; range [-1e2, 1e2]
     half_period: 20.0      # s; range (0, 1e5]
 bus:                       # fjr-controller and fjr-emulator (fjr_rt/runtime/options.py)

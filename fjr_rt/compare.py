@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from .batch import (
-    COSTS, M_CF, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, MC_PARAMETERS, PARAMETERS,
+    COSTS, M_CF, M_DIVERGED, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, M_SAT, MC_PARAMETERS, PARAMETERS,
     cost_from_metrics, cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
     params_of, sequential_metrics, weights_from, with_params,
 )
@@ -33,10 +33,10 @@ from .config import (
     CONFIG_DIR, Config, ConfigError, bounds_pair, build, choices, deep_merge, fail, limits, load_config,
     read_yaml,
 )
+from .kinds import KIND_NAMES, reported_parameters
 
 REPO = CONFIG_DIR.parent
 DEFAULT_CONFIG = CONFIG_DIR / "compare.yaml"
-CONTROLLER_KINDS = ("afc", "cascade_pd", "fbl")
 
 
 # ---- settings -------------------------------------------------------------------------
@@ -115,7 +115,7 @@ limits(CostWeights, w_u2="[0, 1e3]", w_du="[0, 1e3]")
 limits(PSOBudget, particles="[1, 1000]", iterations="[1, 1e5]", seed="[0, 1e18]")
 limits(MonteCarloSettings, draws="[1, 1e5]", seed="[0, 1e18]", spread="[0, 1)", lost_tracking_rad="(0, 1e3]")
 choices(CompareSection, costs=COSTS, case1_gains=("case", "tuned"))
-choices(ControllerEntry, kind=CONTROLLER_KINDS)
+choices(ControllerEntry, kind=KIND_NAMES)
 #: range of each end of a tuned parameter's search box
 PARAMETER_BOX_RANGE = "[0, 1e6]"
 
@@ -236,8 +236,8 @@ def _metric_dict(m: np.ndarray, weights) -> dict[str, float]:
         "mean_du": float(m[M_MEAN_DU]),
         "max_e1": float(m[M_MAX_E1]),
         "max_e2": float(m[M_MAX_E2]),
-        "saturation": float(m[6]),
-        "diverged": bool(m[1] > 0),
+        "saturation": float(m[M_SAT]),
+        "diverged": bool(m[M_DIVERGED] > 0),
     }
 
 
@@ -329,7 +329,7 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
             c = cfg.controller
             row = {
                 "entry": entry.label, "gains_file": _rel(entry.gains), "case": case,
-                "kind": c.kind, "params": params_of(cfg, _param_names(c.kind)),
+                "kind": c.kind, "params": params_of(cfg, reported_parameters(c.kind)),
                 "max_abs_error": list(s.max_abs_error), "cf": s.cost,
                 "effort_cost": float(effort_cost(m, settings.weights)[0]),
                 "max_abs_voltage": list(s.max_abs_voltage),
@@ -359,11 +359,6 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
     if figures:
         result["figures"] = [str(p) for p in comparison_figures(traces, entries, out)]
     return result
-
-
-def _param_names(kind: str) -> tuple[str, ...]:
-    extra = {"afc": ("gamma1",), "cascade_pd": ("inner_kp", "inner_kd"), "fbl": ("fbl_alpha",)}[kind]
-    return ("kp", "kd", "ki") + extra
 
 
 def _rel(p: Path) -> str:

@@ -26,6 +26,7 @@ from plant_emulator.params import (
     MOTOR_PARAMETERS, LINK_PARAMETERS,
 )
 
+from .kinds import KIND_NAMES
 from .validate import (  # noqa: F401 - re-exported: the one validator of every settings dataclass
     MAX_STEPS, MEMORY_BUDGET, ConfigError, Range, bounds_pair, build, check_number,
     check_run_length, choices, convert, fail, limits,
@@ -47,7 +48,7 @@ class Gains:
 class ControllerConfig:
     """Controller of SYSTEM.md §3 and the comparison controllers (kind)."""
 
-    kind: str = "afc"  # afc | cascade_pd | fbl
+    kind: str = "afc"  # one of fjr_rt.kinds.KIND_NAMES
     ts: float = 0.001  # control period, s
     gains: Gains = field(default_factory=Gains)
     gamma1: float = 200.0  # adaptation gain
@@ -64,8 +65,10 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True)
-class ReferenceConfig:
-    """theta_d(t) = amplitude (1 - cos(pi t / half_period)), rad."""
+class TrajectoryConfig:
+    """The desired link angles theta_d(t) = amplitude (1 - cos(pi t / half_period)), rad.
+
+    YAML section ``simulation.trajectory`` (``simulation.reference`` is read as an old name)."""
 
     amplitude: tuple[float, float] = (1.0, 1.0)
     half_period: float = 20.0  # s
@@ -76,7 +79,7 @@ class SimulationConfig:
     duration: float = 20.0  # s
     substeps: int = 2  # RK4 steps per control period
     quantize: bool = True  # sensor and command quantization (plant_emulator.sensors)
-    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
 
 
 @dataclass(frozen=True)
@@ -107,9 +110,9 @@ limits(ControllerConfig, ts="[1e-5, 1]", gamma1="(0, 1e9]", kb_nominal="(0, 1e2]
        u_max="(0, 1e3]", derivative_cutoff_hz="[0, 1e6]", inner_derivative_cutoff_hz="[0, 1e6]",
        inner_kp="[0, 1e6]", inner_kd="[0, 1e6]", r_nominal="[0, 1e3]", l_nominal="[0, 10]",
        fbl_alpha="[0, 1e6]")
-limits(ReferenceConfig, amplitude="[-1e2, 1e2]", half_period="(0, 1e5]")
+limits(TrajectoryConfig, amplitude="[-1e2, 1e2]", half_period="(0, 1e5]")
 limits(SimulationConfig, duration="(0, 1e5]", substeps="[1, 1000]")
-CHOICES = {(ControllerConfig, "kind"): ("afc", "cascade_pd", "fbl")}
+CHOICES = {(ControllerConfig, "kind"): KIND_NAMES}
 for (_cls, _name), _values in CHOICES.items():
     choices(_cls, **{_name: _values})
 
@@ -287,8 +290,30 @@ def deep_merge(base: dict, overlay: Mapping) -> dict:
     return out
 
 
+#: old key -> new key, per section (read, never written)
+RENAMED_KEYS = {"simulation": {"reference": "trajectory"}}
+
+
+def _renamed(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``data`` with old key names (:data:`RENAMED_KEYS`) replaced by the new ones."""
+    out = dict(data)
+    for section, renames in RENAMED_KEYS.items():
+        sec = out.get(section)
+        if not isinstance(sec, Mapping) or not any(old in sec for old in renames):
+            continue
+        sec = dict(sec)
+        for old, new in renames.items():
+            if old in sec:
+                if new in sec:
+                    fail(f"{section}.{old}", f"old name of {section}.{new}: give one of the two")
+                sec[new] = sec.pop(old)
+        out[section] = sec
+    return out
+
+
 def config_from_mapping(data: Mapping[str, Any]) -> Config:
     """Build a :class:`Config` from one merged mapping."""
+    data = _renamed(data)
     known = {"plant", "controller", "simulation"}
     extra = {}
     sections = {}
@@ -321,6 +346,7 @@ def load_config(*paths: str | Path | None, case: int | None = None) -> Config:
     for source in sources:
         data = read_yaml(source)
         try:
+            data = _renamed(data)
             config_from_mapping(data)  # validate each file on its own, to name it in errors
         except ConfigError as exc:
             raise ConfigError(f"{source}: {exc}") from None
