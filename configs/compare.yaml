@@ -1,10 +1,10 @@
-# fjr-compare defaults (SYSTEM.md §6 case 4 and beyond): the comparison controllers, their
+# fjr-compare defaults (docs/model.md §6 case 4 and beyond): the comparison controllers, their
 # fair tuning, the comparison on cases 1-3 and the Monte-Carlo robustness study.
 # Overlay with `fjr-compare --config FILE` (a file with its own `compare:` section); command
 # line options override. Validated strictly by fjr_rt.compare (unknown keys are errors).
 compare:
   # ---- tuning (fjr-compare --tune) -----------------------------------------------------
-  # Every controller is tuned by the same PSO (the paper's constants, SYSTEM.md §5) with the
+  # Every controller is tuned by the same PSO (the paper's constants, docs/model.md §5) with the
   # same budget, seed and cost, on the nominal plant over the 20 s reference.
   costs: [cf, effort]      # cf = CF of (44); effort = CF + w_u2 mean(u^2) + w_du mean|du|
   weights:

@@ -1,4 +1,4 @@
-# fjr-tune defaults (SYSTEM.md §5): the paper's PSO settings and a MATLAB-ga-like GA baseline.
+# fjr-tune defaults (docs/model.md §5): the paper's PSO settings and a MATLAB-ga-like GA baseline.
 # Overlay with `fjr-tune --config FILE` (a file with its own `tuning:` section, and optionally
 # plant/controller/simulation keys). Command-line options override these values:
 # --trials, --seed, --horizon, --particles (PSO swarm and GA population), --iterations

@@ -7,7 +7,7 @@ number of threads or on the other rows):
 * :func:`cost_of_params` — one cost per row of ``X (n, d)``, where column ``k`` is the
   controller parameter ``names[k]`` (``"kp"``, ``"kd"``, ``"ki"``, ``"inner_kp"``,
   ``"inner_kd"``, ``"fbl_alpha"``, ``"gamma1"``, ...: see :data:`PARAMETERS`). Cost
-  ``"cf"`` is CF of SYSTEM.md §5; cost ``"effort"`` is
+  ``"cf"`` is CF of docs/model.md §5; cost ``"effort"`` is
 
       J = CF + w_u2 * mean(u1^2 + u2^2) + w_du * mean(|du1| + |du2|)
 

@@ -46,7 +46,7 @@ class Gains:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Controller of SYSTEM.md §3 and the comparison controllers (kind)."""
+    """Controller of docs/model.md §3 and the comparison controllers (kind)."""
 
     kind: str = "afc"  # one of fjr_rt.kinds.KIND_NAMES
     ts: float = 0.001  # control period, s

@@ -1,4 +1,4 @@
-"""Controllers, one step per control period (SYSTEM.md §3), compiled.
+"""Controllers, one step per control period (docs/model.md §3), compiled.
 
 The offline loop, the tuner and the real-time process all call :func:`controller_step`.
 It is a pure function: it takes the controller state, the measurements and the

@@ -1,4 +1,4 @@
-"""Fuzzy system of the inner loop (SYSTEM.md §3): membership functions and firing strengths.
+"""Fuzzy system of the inner loop (docs/model.md §3): membership functions and firing strengths.
 
 Three membership functions per input (N, Z, P), the same for e and de/dt; nine rules
 l = 3*iA + iB for A (on e) and B (on de/dt) in (N, Z, P); product inference,

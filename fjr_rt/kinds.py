@@ -48,7 +48,7 @@ KIND_FBL = 2
 
 KINDS: dict[str, Kind] = {k.name: k for k in (
     Kind("afc", KIND_AFC, ("gamma1",),
-         "adaptive fuzzy inner loop (SYSTEM.md §3), the paper's controller"),
+         "adaptive fuzzy inner loop (docs/model.md §3), the paper's controller"),
     Kind("cascade_pd", KIND_CASCADE_PD, ("inner_kp", "inner_kd"),
          "PD voltage loop on the rotor-angle error"),
     Kind("fbl", KIND_FBL, ("fbl_alpha",),

@@ -203,7 +203,7 @@ class Trace:
     """A closed-loop run sampled at the control period (columns: :data:`TRACE_COLUMNS`)."""
 
     data: np.ndarray  # (n, N_TRACE)
-    cost: float  # CF of SYSTEM.md §5
+    cost: float  # CF of docs/model.md §5
     diverged: bool
     config: Config
 

@@ -2,7 +2,7 @@
 
 The reference closed loop is the offline loop of :mod:`fjr_rt.sim` with the plant kernel
 replaced by scipy ``solve_ivp`` (:func:`plant_emulator.reference.integrate_period`, an
-independent numpy formulation of SYSTEM.md §1) over every control period. Everything else is
+independent numpy formulation of docs/model.md §1) over every control period. Everything else is
 the very same code: the controller (:func:`fjr_rt.controller.controller_step`), the sensor
 model (:func:`fjr_rt.sim.measure`), the command on the bus (:func:`fjr_rt.sim.command_on_bus`)
 and the zero-order hold. The cost is accumulated exactly as the kernel does (rectangle rule on
@@ -12,7 +12,7 @@ the samples t_0 .. t_{N-1}).
     python -m fjr_rt.verify --duration 1 --cases 1 --no-open-loop
 
 Prints max |dtheta|, max |du| and relative dCF per case, with and without the quantization.
-The closed-loop reference defaults to LSODA (rtol 1e-9, atol 1e-12; SYSTEM.md §1 allows Radau
+The closed-loop reference defaults to LSODA (rtol 1e-9, atol 1e-12; docs/model.md §1 asks for Radau
 or LSODA at rtol <= 1e-9): it agrees with Radau to ~1e-9 rad here and is ~10x faster. The open
 loop uses Radau at rtol 1e-10 as the issue asks.
 Not a test (a 20 s reference run is 20 000 solver calls); tests/test_closed_loop.py runs a

@@ -1,4 +1,4 @@
-"""The plant: two-link flexible-joint arm driven by DC motors (SYSTEM.md §1), compiled.
+"""The plant: two-link flexible-joint arm driven by DC motors (docs/model.md §1), compiled.
 
 One implementation serves the offline simulation, the tuner, the emulator process
 and the scipy reference (which calls :func:`derivatives` through a thin wrapper).

@@ -17,7 +17,7 @@ from .params import PlantParams
 
 
 def matrices(params: PlantParams, theta: np.ndarray, dtheta: np.ndarray):
-    """D(theta), C(theta, dtheta), g(theta) of SYSTEM.md §1."""
+    """D(theta), C(theta, dtheta), g(theta) of docs/model.md §1."""
     lk = params.links
     l1, l2, m1, m2, grav = lk.l1, lk.l2, lk.m1, lk.m2, lk.g
     c1, c2, s2 = math.cos(theta[0]), math.cos(theta[1]), math.sin(theta[1])

@@ -11,7 +11,7 @@ from pathlib import Path
 from fjr_rt.config import CONFIG_DIR, load_config
 from fjr_rt.sim import simulate, summarize_trace
 
-PAPER = {  # SYSTEM.md §6: the paper's reported figures ("—" = not reported)
+PAPER = {  # docs/model.md §6: the paper's reported figures ("—" = not reported)
     "case 1 (20/2/10)": "max \\|E\\| 0.135 rad; voltages within ±40 V, no chattering",
     "case 2, paper gains (408.89/246.98/13.87)": "max \\|E1\\| 0.083 rad; Table 2 PSO CF 0.1594–0.1622",
     "case 2, our PSO gains": "(paper: gains 408.89/246.98/13.87, CF ≈ 0.16)",

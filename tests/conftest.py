@@ -17,7 +17,7 @@ def repo_root() -> Path:
 
 @pytest.fixture(scope="session")
 def nominal_plant():
-    """The nominal plant of SYSTEM.md §1 (built-in defaults)."""
+    """The nominal plant of docs/model.md §1 (built-in defaults)."""
     from plant_emulator.params import PlantParams
 
     return PlantParams()

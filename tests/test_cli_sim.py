@@ -88,7 +88,7 @@ def test_case1_trace_columns_and_cost(case1_run):
     t = col["t"]
     assert t[0] == 0.0 and t[-1] == pytest.approx(20.0) and len(t) == 20001
     np.testing.assert_allclose(col["E1"], col["theta_d1"] - col["theta1"], atol=1e-8)
-    # CF of SYSTEM.md §5 recomputed from the E columns (rectangle rule on t_0 .. t_{N-1})
+    # CF of docs/model.md §5 recomputed from the E columns (rectangle rule on t_0 .. t_{N-1})
     ts = t[1] - t[0]
     cf = ((col["E1"][:-1] ** 2 + col["E2"][:-1] ** 2).sum() * ts) / (t[-1] - t[0])
     printed = float(re.search(r"^\s+CF\s+([0-9.]+)", proc.stdout, re.M).group(1))

@@ -1,4 +1,4 @@
-"""Controller step (SYSTEM.md §3) by hand, and the closed loop of the compiled kernel against
+"""Controller step (docs/model.md §3) by hand, and the closed loop of the compiled kernel against
 the same loop with a stiff solver per control period (fjr_rt.verify)."""
 from __future__ import annotations
 
@@ -134,7 +134,7 @@ def test_python_loop_with_kernel_plant_reproduces_simulate():
     np.testing.assert_array_equal(ref.theta, tr.pair("theta"))
     np.testing.assert_array_equal(ref.u, tr.pair("u"))
     assert ref.cost == tr.cost
-    # the cost is the rectangle rule of SYSTEM.md §5 on the recorded errors
+    # the cost is the rectangle rule of docs/model.md §5 on the recorded errors
     E = tr.pair("E")[:-1]
     assert tr.cost == pytest.approx((E**2).sum() * TS / 0.3, rel=1e-12)
 

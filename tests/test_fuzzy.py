@@ -1,4 +1,4 @@
-"""Fuzzy system of SYSTEM.md §3: membership functions against their closed forms, continuity
+"""Fuzzy system of docs/model.md §3: membership functions against their closed forms, continuity
 at the knots, normalized firing strengths (hypothesis) and the rule numbering l = 3 iA + iB."""
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ SIGMA = 0.5
 KNOTS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 
 
-# ---- closed forms, written out from SYSTEM.md §3 (vectorized, independent of the kernel) ----
+# ---- closed forms, written out from docs/model.md §3 (vectorized, independent of the kernel) ----
 @np.errstate(over="ignore")
 def zmf(x):
     x = np.asarray(x, dtype=float)

@@ -25,7 +25,7 @@ from fjr_rt.tuning import (
 from fjr_rt.tuning.pso import BOUNDARY_RULES, _apply_boundary
 
 BOX3 = [(-5.0, 5.0)] * 3
-GAIN_BOX = [(0.0, 600.0), (0.0, 600.0), (0.0, 20.0)]  # SYSTEM.md §5 (kp, kd, ki)
+GAIN_BOX = [(0.0, 600.0), (0.0, 600.0), (0.0, 20.0)]  # docs/model.md §5 (kp, kd, ki)
 
 
 def sphere(X):

@@ -1,4 +1,4 @@
-"""Plant of SYSTEM.md §1: the compiled fixed-step kernel against the independent scipy
+"""Plant of docs/model.md §1: the compiled fixed-step kernel against the independent scipy
 reference (open loop, Radau rtol 1e-10), energy conservation, static equilibrium, and the
 structure of the Coriolis matrix."""
 from __future__ import annotations
@@ -135,7 +135,7 @@ def test_static_equilibrium_stays_put(nominal_plant, theta):
     x_eq = static_equilibrium(nominal_plant, theta)
     u = equilibrium_voltage(nominal_plant, x_eq)
     p = pack_plant(nominal_plant)
-    # r theta_m = theta + K^-1 g(theta) (SYSTEM.md §1)
+    # r theta_m = theta + K^-1 g(theta) (docs/model.md §1)
     _, _, g = matrices(nominal_plant, np.array(theta), np.zeros(2))
     np.testing.assert_allclose(0.01 * x_eq[4:6], np.array(theta) + g / 500.0, rtol=1e-14, atol=1e-15)
     dx = np.empty(N_STATES)

@@ -1,5 +1,5 @@
-# Real-time runs on a shared or virtual machine: the default 3-period watchdogs (SYSTEM.md,
-# issue 5) trip on the first scheduling stall longer than 3 ms, which such hosts have
+# Real-time runs on a shared or virtual machine: the default 3-period watchdogs (docs/model.md
+# §7) trip on the first scheduling stall longer than 3 ms, which such hosts have
 # (p99 wake-up lateness up to 13 ms). 50 periods = 50 ms at Ts = 1 ms.
 #   fjr-hil --case 1 --mode realtime --config configs/bus/tolerant.yaml
 bus:

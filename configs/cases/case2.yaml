@@ -1,4 +1,4 @@
-# Case 2 (SYSTEM.md §6): nominal plant with the PSO-tuned gains (Fig. 9).
+# Case 2 (docs/model.md §6): nominal plant with the PSO-tuned gains (Fig. 9).
 # Defaults to the paper's published gains; pass --gains configs/gains/pso_best.yaml
 # (written by fjr-tune) for ours.
 case: {number: 2, title: "Nominal plant, the paper's published (PSO) gains"}

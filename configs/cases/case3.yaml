@@ -1,4 +1,4 @@
-# Case 3 (SYSTEM.md §6): robustness with the case-2 gains. A 4 V periodic pulse on each
+# Case 3 (docs/model.md §6): robustness with the case-2 gains. A 4 V periodic pulse on each
 # motor voltage (period 2 s, delay 0.7 s, width 30 %), tau_d = [-3 cos 5t, 3 sin 5t] N m,
 # and the true plant's motor and link parameters at 80 % (the controller keeps Kb = 0.26).
 case: {number: 3, title: "Perturbed plant, disturbances, case-2 gains"}

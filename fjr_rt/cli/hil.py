@@ -24,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "private loopback group. Exit status: 0 both processes stopped cleanly, 2 "
                        "configuration or usage error (nothing started), 1 a process failed.")
     ap.add_argument("--case", type=int, choices=(1, 2, 3), default=1,
-                    help="simulation case (docs/model.md §5): 1 hand-set gains, nominal plant; 2 the "
+                    help="simulation case (docs/model.md §6): 1 hand-set gains, nominal plant; 2 the "
                          "paper's published gains (tuned ones: --gains configs/gains/pso_best.yaml); "
                          "3 case 2 with disturbances and a perturbed plant (default 1)")
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",

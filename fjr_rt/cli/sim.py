@@ -19,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
                 epilog="Exit status: 0 done, 2 configuration or usage error (one line naming the key "
                        "or flag), 3 the run diverged (non-finite or outside the envelope; cost = "
                        "the divergence penalty), 1 internal error (traceback in the output directory).")
-    ap.add_argument("--case", type=int, choices=(1, 2, 3), default=1, help="simulation case (SYSTEM.md §6)")
+    ap.add_argument("--case", type=int, choices=(1, 2, 3), default=1, help="simulation case (docs/model.md §6)")
     ap.add_argument("--config", help="YAML overlay on the case configuration")
     ap.add_argument("--gains", help="YAML gains file (e.g. written by fjr-tune), applied last")
     ap.add_argument("--out", help="output directory (default runs/caseN)")

@@ -1,6 +1,6 @@
 """fjr-tune: PSO / GA tuning of the outer-loop gains (kp, kd, ki): Table 2, Figs. 7-8.
 
-Tunes on the nominal plant (case 2 configuration) by minimizing CF of docs/model.md §4
+Tunes on the nominal plant (case 2 configuration) by minimizing CF of docs/model.md §5
 over the horizon (20 s), `--trials` independent times per algorithm. Writes, in
 --out: results.json (after every trial), table2.md, fig7_convergence.png,
 fig8_gains.png and best_gains.yaml (usable as `fjr-sim --case 2 --gains FILE`).

@@ -3,7 +3,7 @@
 Like every python-can tool: ``-i/--interface``, ``-c/--channel`` (alias ``--bus``),
 ``-b/--bitrate``, ``--bus-kwargs k=v ...``, and, when no interface is given, the
 ``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE`` environment and python-can's
-config files. If none of those names an interface, SocketCAN is used (SYSTEM.md §7).
+config files. If none of those names an interface, SocketCAN is used (docs/model.md §7).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""fjr-controller's node: the controller of SYSTEM.md §3 at a fixed period on the bus.
+"""fjr-controller's node: the controller of docs/model.md §3 at a fixed period on the bus.
 
 Lock-step (deterministic): per cycle k the controller takes the feedback of x(t_k),
 computes u_k, sends CMD(seq k) and SYNC(k+1); the emulator integrates exactly one

@@ -1,4 +1,4 @@
-"""fjr-emulator's node: the plant of SYSTEM.md §1 with its drives and sensors, on the bus.
+"""fjr-emulator's node: the plant of docs/model.md §1 with its drives and sensors, on the bus.
 
 The plant is :func:`plant_emulator.dynamics.rk4_period` and the sensors are
 :func:`plant_emulator.sensors.measure`: the very functions of the offline simulation.

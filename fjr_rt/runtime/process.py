@@ -41,7 +41,7 @@ def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
     add_bus_arguments(ap)
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                     help="lockstep: one SYNC per control period, deterministic (= fjr-sim bit for bit); "
-                         "realtime: wall-clock periods on absolute deadlines (docs/model.md §6)")
+                         "realtime: wall-clock periods on absolute deadlines (docs/model.md §7)")
     ap.add_argument("--case", type=int, choices=(1, 2, 3), help="case configuration (configs/cases)")
     ap.add_argument("--config", action="append", default=[], help="YAML overlay (repeatable)")
     if role == "controller":

@@ -1,4 +1,4 @@
-"""Optimizers for the offline gain tuning (SYSTEM.md §5), in the style of scipy.optimize.
+"""Optimizers for the offline gain tuning (docs/model.md §5), in the style of scipy.optimize.
 
 An *objective* is a population function ``f(X: (n, d)) -> (n,)``; the optimizers
 draw all randomness themselves from one ``numpy.random.Generator`` so a run is

@@ -1,4 +1,4 @@
-"""Real-coded genetic algorithm, the GA baseline of SYSTEM.md §5 (written plainly).
+"""Real-coded genetic algorithm, the GA baseline of docs/model.md §5 (written plainly).
 
 The paper gives no operators; this is a standard elitist real-coded GA:
 tournament selection, simulated-binary (SBX, bounded) or blend (BLX-α)

@@ -1,4 +1,4 @@
-"""Particle swarm optimization with the paper's time-varying parameters (SYSTEM.md §5).
+"""Particle swarm optimization with the paper's time-varying parameters (docs/model.md §5).
 
 Iteration numbering (the ``iter`` in the formulas)
 --------------------------------------------------
@@ -121,7 +121,7 @@ def minimize_pso(
     init_positions=None,
     nonfinite_penalty: float = DEFAULT_NONFINITE_PENALTY,
 ) -> OptimizeResult:
-    """Minimize a population objective over a box by PSO (SYSTEM.md §5, eqs. 6–9).
+    """Minimize a population objective over a box by PSO (docs/model.md §5, eqs. 6–9).
 
     Parameters
     ----------

@@ -18,7 +18,7 @@ __all__ = [
     "best_trial", "best_gains_yaml", "write_reports",
 ]
 
-#: Table 2 of the paper: CF best / mean / worst over 20 trials (not targets; SYSTEM.md §6)
+#: Table 2 of the paper: CF best / mean / worst over 20 trials (not targets; docs/model.md §6)
 PAPER_TABLE2 = {"ga": (0.4316, 0.6376, 0.9376), "pso": (0.1594, 0.1604, 0.1622)}
 ALGO_LABEL = {"pso": "PSO", "ga": "GA"}
 ALGO_COLOR = {"pso": "tab:blue", "ga": "tab:red"}
@@ -87,7 +87,7 @@ def table2_markdown(trials: Sequence[dict], *, horizon: float | None = None,
     lines.append("")
     notes = []
     if horizon is not None:
-        notes.append(f"CF = (1/T) ∫₀ᵀ (E1² + E2²) dt with T = {horizon:g} s (SYSTEM.md §5), "
+        notes.append(f"CF = (1/T) ∫₀ᵀ (E1² + E2²) dt with T = {horizon:g} s (docs/model.md §5), "
                      "nominal plant (case 2 configuration).")
     notes.append("std is the sample standard deviation (ddof = 1) over the trials; "
                  "evaluations / trial = n (iterations + 1), the initial swarm included.")

@@ -1,4 +1,4 @@
-"""The tuning study of SYSTEM.md §5–6 (case 2): trials, seeds, resume, outputs.
+"""The tuning study of docs/model.md §5–6 (case 2): trials, seeds, resume, outputs.
 
 A *study* tunes the outer-loop gains (kp, kd, ki) on the nominal plant (the
 case-2 configuration; its own gains are ignored) by minimizing the cost CF of
@@ -89,7 +89,7 @@ class StudyError(RuntimeError):
 # ---- settings ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PSOSettings:
-    """minimize_pso constants (SYSTEM.md §5; the paper's values)."""
+    """minimize_pso constants (docs/model.md §5; the paper's values)."""
 
     particles: int = 20
     iterations: int = 100
