@@ -44,3 +44,54 @@ def test_relative_links_resolve(repo_root):
             if not (md.parent / target).exists():
                 missing.append(f"{md.relative_to(repo_root)} -> {target}")
     assert missing == []
+
+
+def test_live_monitor_decodes_a_running_pair_with_the_shipped_dbc(tmp_path, console_script,
+                                                                  subprocess_env, repo_root):
+    """The README's live monitor: cantools' curses monitor on the shipped DBC, with the bus
+    options of the two-terminal udp_multicast example, shows decoded frames of a running pair
+    (in a pseudo-terminal, as a user's terminal would be)."""
+    import os
+    import select
+    import signal
+    import time
+
+    pid = os.getpid()
+    bus = ["-i", "udp_multicast", "-c", f"239.255.{pid % 250 + 1}.{(pid >> 8) % 250 + 1}",
+           "--bus-kwargs", f"port={30000 + pid % 20000}"]
+    env = dict(subprocess_env, TERM="xterm", COLUMNS="160", LINES="50")
+    emu = subprocess.Popen([console_script("fjr-emulator"), *bus, "--out", str(tmp_path / "emu")],
+                           stderr=subprocess.DEVNULL, env=subprocess_env)
+    master, slave = os.openpty()
+    mon = subprocess.Popen([os.path.join(os.path.dirname(console_script("fjr-sim")), "python"), "-m",
+                            "cantools", "monitor", str(repo_root / "fjr_rt" / "data" / "fjr.dbc"), *bus],
+                           stdin=slave, stdout=slave, stderr=slave, env=env, start_new_session=True)
+    os.close(slave)
+    screen = b""
+    try:
+        time.sleep(3.0)  # both on the bus (numba cache load, curses start-up)
+        ctl = subprocess.run([console_script("fjr-controller"), *bus, "--case", "1", "--duration", "1",
+                              "--out", str(tmp_path / "ctl")], capture_output=True, text=True,
+                             env=subprocess_env, timeout=300)
+        assert ctl.returncode == 0, ctl.stderr
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and b"FB_ENC1(" not in screen:
+            ready, _, _ = select.select([master], [], [], 0.2)
+            if ready:
+                try:
+                    screen += os.read(master, 1 << 16)
+                except OSError:
+                    break
+    finally:
+        for p in (mon, emu):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM if p is emu else signal.SIGINT)
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        os.close(master)
+    text = screen.decode(errors="replace")
+    for frame in ("FB_ENC1(", "FB_DRIVE(", "CMD("):
+        assert frame in text, text[-2000:]
+    assert "rad" in text and " V" in text  # decoded with units, not raw bytes
