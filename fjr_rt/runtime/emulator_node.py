@@ -77,6 +77,7 @@ class EmulatorNode(BusNode):
         self.steps_done = 0
         self.t_sim = 0.0
         self.started = False
+        self.announce = True  # say on the console when a controller joins
         self._theta = np.zeros(2)
         self._theta_m = np.zeros(2)
         self._ia = np.zeros(2)
@@ -138,7 +139,7 @@ class EmulatorNode(BusNode):
                 self.lockstep_step(values[self._i_sync])
         elif name == HEARTBEAT_CONTROLLER:
             i_nonce, i_state, i_mode = self._i_hb
-            if self.peer.nonce is None:
+            if self.peer.nonce is None and self.announce:
                 print(f"fjr-emulator: controller {values[i_nonce]:08x} joined", file=sys.stderr, flush=True)
             if self.peer.update(values[i_nonce], values[i_state], values[i_mode], t):
                 self.rec.event("peer_restarted", nonce=f"{values[i_nonce]:08x}")

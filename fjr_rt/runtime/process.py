@@ -131,7 +131,8 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
         rec.event("realtime", **granted)
         print(f"{prog}: {args.mode} on {describe(bcfg)}, record in {out}; "
               + ", ".join(f"{k}: {v}" for k, v in granted.items()), file=sys.stderr, flush=True)
-        if role == "emulator":
+        node.announce = not args.quiet
+        if role == "emulator" and not args.quiet:
             print(f"{prog}: waiting for a controller (fjr-controller with the same bus arguments); "
                   "Ctrl-C stops", file=sys.stderr, flush=True)
         status = node.run()
