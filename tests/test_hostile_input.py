@@ -114,6 +114,10 @@ TABLE = [
     ("sim-deep-block", "fjr-sim", ["--config", "{file:deep_block}"], 2, "nested deeper"),
     ("sim-missing", "fjr-sim", ["--config", "{tmp}/missing.yaml"], 2, "cannot read"),
     ("tune-directory", "fjr-tune", ["--config", "{tmp}"], 2, "cannot read"),
+    # a bus that cannot be opened: one line with what to do instead
+    ("controller-no-socketcan", "fjr-controller", ["-i", "socketcan", "-c", "fjrnone0"], 2,
+     "-i udp_multicast -c"),
+    ("emulator-no-socketcan", "fjr-emulator", ["-i", "socketcan", "-c", "fjrnone0"], 2, "fjr-hil"),
 ]
 
 # rows that used to hang or flood stderr, run as real processes under a hang guard
@@ -297,6 +301,22 @@ def test_internal_error_is_one_line_with_the_traceback_in_the_run_directory(tmp_
     assert "internal error" in err[0] and "ZeroDivisionError" in err[0]
     tb = out / "traceback.txt"
     assert str(tb) in err[0] and "Traceback" in tb.read_text() and "simulated bug" in tb.read_text()
+
+
+def test_startup_timeout_says_why_on_the_console(tmp_path, capsys):
+    """A controller alone: FAULT startup_timeout, with the reason and a hint on stderr (not
+    only in events.jsonl); the summary's state is fault, exit 3."""
+    from fjr_rt.cli.controller import main
+
+    cfg = tmp_path / "short.yaml"
+    cfg.write_text("bus: {startup_timeout: 0.2}\n")
+    status = main([*BUS, "--config", str(cfg), "--out", str(tmp_path / "ctl")])
+    err = capsys.readouterr().err
+    assert status == 3
+    line = [ln for ln in err.splitlines() if "FAULT" in ln]
+    assert len(line) == 1 and "startup_timeout (no emulator heartbeat within bus.startup_timeout" in line[0]
+    assert "same bus" in line[0]
+    assert "received nothing" in err  # not an empty 'received ' counter list
 
 
 def test_pump_never_waits_longer_than_poll_max():
