@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli.common import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
+from ..front import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
 from ..config import ConfigError, check_run_length, load_config
 from ..protocol.busload import bus_load
 from .busio import add_bus_arguments, bus_config, describe, open_bus
