@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from signal import SIGTERM
 from typing import Sequence
 
 import numpy as np
@@ -48,7 +49,15 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
     pair = Pair(out, bus, mode=mode, case=case, args=extra_args,
                 controller_args=[*(["--duration", str(duration)] if duration else []), *controller_args],
                 emulator_args=emulator_args, output="devnull" if quiet else "inherit")
-    status = pair.run(timeout or (60.0 + 20.0 * (duration or 20.0)))
+    try:
+        pair.start_both()
+        status = pair.finish(timeout or (60.0 + 20.0 * (duration or 20.0)))
+    except BaseException:  # Ctrl-C or SIGTERM: stop both the way a user would (their records close)
+        for p in pair.alive():
+            p.stop(SIGTERM)
+        raise
+    finally:
+        pair.cleanup()
     return HilResult(out, pair.bus.args, status["controller"], status["emulator"],
                      pair.procs["controller"].summary(), pair.procs["emulator"].summary())
 

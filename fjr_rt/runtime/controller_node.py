@@ -1,4 +1,4 @@
-"""fjr-controller's node: the controller of SYSTEM.md §3 at a fixed period on the bus.
+"""fjr-controller's node: the controller of docs/model.md §3 at a fixed period on the bus.
 
 Lock-step (deterministic): per cycle k the controller takes the feedback of x(t_k),
 computes u_k, sends CMD(seq k) and SYNC(k+1); the emulator integrates exactly one
@@ -167,6 +167,11 @@ class ControllerNode(BusNode):
         self.theta_d[1] = trajectory(t, self.amp[1], self.half_period)
         controller_step_inplace(self.kind, self.st, self.theta, self.theta_m, self.ia, self.theta_d,
                                 self.cp, self.u, self.diag)
+        if not (math.isfinite(self.u[0]) and math.isfinite(self.u[1])
+                and math.isfinite(self.diag[0, D_THETA_MD]) and math.isfinite(self.diag[1, D_THETA_MD])):
+            # the offline loop's divergence rule: never a NaN (or a silent 0 V) on the bus
+            self.fault("envelope_exceeded", detail=k, why=f"non-finite controller output at cycle {k}")
+            return
         command_on_bus(self.u, self.q, self.quant, self.u_bus)
         if k < self.steps:
             self._send_command(k)
@@ -204,6 +209,7 @@ class ControllerNode(BusNode):
         if self.state == "fault":
             return
         self.fault_reason = reason
+        self.fault_why = info.get("why")
         self.set_state("fault", reason=reason, detail=detail, **info)
         self.safe_stop_commands()
         self.emergency(reason, detail)
@@ -218,7 +224,8 @@ class ControllerNode(BusNode):
                 return False
             t = now()
             if t > deadline:
-                self.fault("startup_timeout", why="no emulator heartbeat")
+                self.fault("startup_timeout",
+                           why=f"no emulator heartbeat within bus.startup_timeout = {self.opts.startup_timeout:g} s")
                 return False
             self.heartbeat(t)
             self.pump(min(t + 0.02, deadline))
@@ -281,7 +288,7 @@ class ControllerNode(BusNode):
         for k in range(self.steps + 1):
             self.control(k, 0.0, 0.0)
             self.rec.maybe_flush()
-            if k == self.steps or self.stop_requested:
+            if k == self.steps or self.stop_requested or self.state == "fault":
                 break
             self._sync_time = now()
             self.send(SYNC, cycle=k + 1)
@@ -348,6 +355,7 @@ class ControllerNode(BusNode):
             self.set_state("stopping", signal=self.stop_requested)
             self.safe_stop_commands()
             self.heartbeat(now(), force=True)
+            self.set_state("stopped")  # the last state on the bus was stopping; the run is over
         n = self.cycles_done
         summary = self.base_summary()
         summary.update({"steps": self.steps, "cycles_recorded": n, "ts": self.ts,
