@@ -117,6 +117,9 @@ TABLE = [
     # a bus that cannot be opened: one line with what to do instead
     ("controller-no-socketcan", "fjr-controller", ["-i", "socketcan", "-c", "fjrnone0"], 2,
      "-i udp_multicast -c"),
+    ("controller-bitrate", "fjr-controller", ["-b", "0"], 2, "--bitrate"),
+    ("emulator-port", "fjr-emulator", ["-i", "udp_multicast", "-c", "239.255.0.1", "--bus-kwargs",
+                                       "port=70000"], 2, "--bus-kwargs port"),
     ("emulator-no-socketcan", "fjr-emulator", ["-i", "socketcan", "-c", "fjrnone0"], 2, "fjr-hil"),
 ]
 

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from ..front import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
-from ..config import ConfigError, check_run_length, load_config
+from ..config import ConfigError, check_number, check_run_length, load_config
 from ..protocol.busload import bus_load
 from .busio import add_bus_arguments, bus_config, describe, open_bus
 from .options import runtime_options
@@ -61,6 +61,10 @@ def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
     return ap
 
 
+#: valid ranges of python-can's numeric bus options (bus_config key, flag, range)
+BUS_FLAG_RANGES = (("bitrate", "--bitrate", "[1e3, 1e7]"), ("data_bitrate", "--data-bitrate", "[1e3, 1e7]"),
+                   ("port", "--bus-kwargs port", "[1, 65535]"))
+
 #: what to do about a FAULT reported at the end of a run (printed after its reason)
 FAULT_HINTS = {
     "startup_timeout": "no peer answered; is the other process running on the same bus "
@@ -91,6 +95,9 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
         if "channel" not in ns and opts.channel:
             ns.channel = opts.channel
         bcfg = bus_config(ns)
+        for key, flag, rng in BUS_FLAG_RANGES:  # python-can's own numeric bus options
+            if bcfg.get(key) is not None:
+                check_number(bcfg[key], flag, rng, integer=True)
         fault_specs = list(args.fault)
         if fault_specs:
             from ..faults import parse_fault_spec
