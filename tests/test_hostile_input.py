@@ -375,3 +375,28 @@ def test_sigterm_stops_a_realtime_process_with_a_long_period(role, tmp_path, con
           f"(load average {os.getloadavg()[0]:.1f})")
     assert status in (0, 3), p.stderr.read()
     assert (out / "summary.json").exists()
+
+
+def test_sigterm_stops_fjr_tune_during_an_evaluation(tmp_path, console_script, subprocess_env):
+    """A signal is handled between bytecodes, i.e. after the evaluation batch in progress: the
+    watcher thread ends the process promptly instead, with every finished trial kept in
+    results.json (valid JSON) and one line saying so. Time printed, not asserted."""
+    import json
+
+    out = tmp_path / "tune"
+    p = subprocess.Popen([console_script("fjr-tune"), "--algo", "pso", "--trials", "50", "--iterations", "5",
+                          "--horizon", "20", "--quiet", "--out", str(out)],
+                         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=subprocess_env)
+    started = p.stderr.readline()
+    assert started.startswith("fjr-tune: PSO x 50 trials"), started
+    time.sleep(8.0)  # kernels compiled or loaded, a trial under way
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    status = p.wait(timeout=120)
+    took = time.monotonic() - t0
+    rest = [ln for ln in p.stderr.read().splitlines() if ln.strip()]
+    print(f"fjr-tune: exit {status} {took * 1e3:.0f} ms after SIGTERM (load average {os.getloadavg()[0]:.1f}): {rest}")
+    assert status == 130 and len(rest) == 1, rest
+    assert "SIGTERM during an evaluation: stopped" in rest[0] or "interrupted" in rest[0], rest
+    if (out / "results.json").exists():
+        json.loads((out / "results.json").read_text())

@@ -50,10 +50,25 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _interrupt_on_signals() -> None:
+#: how long SIGTERM waits for the graceful stop (reports written) before the process exits
+SIGTERM_GRACE = 0.05  # s
+
+
+def _interrupt_on_signals(study) -> "threading.Event":
     """SIGTERM, and SIGINT even when the shell started us with it ignored (``cmd &``), stop the
-    study like Ctrl-C: the finished trials stay on disk and the reports are written."""
+    study like Ctrl-C: the finished trials stay on disk and the reports are written.
+
+    A signal is handled only between Python bytecodes, i.e. after the evaluation batch in
+    progress (seconds for long horizons). So a watcher thread (the compiled kernels release the
+    GIL) gives SIGTERM SIGTERM_GRACE s to reach the graceful path; past that the process exits
+    at once: every finished trial is already in results.json (rewritten atomically after each
+    trial), the reports can be rebuilt with --report-only. Returns the event the graceful path
+    sets."""
+    import os
     import signal
+    import threading
+
+    graceful = threading.Event()
 
     def handler(signum, frame):
         raise KeyboardInterrupt
@@ -61,6 +76,24 @@ def _interrupt_on_signals() -> None:
     signal.signal(signal.SIGTERM, handler)
     if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None):
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+
+    def watch() -> None:
+        while True:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            if int(signal.SIGTERM) in data and not graceful.wait(SIGTERM_GRACE):
+                print(f"fjr-tune: SIGTERM during an evaluation: stopped; {len(study.trials)} finished "
+                      f"trial(s) kept in {study.results_path} (reports: the same command with "
+                      "--report-only; continue: --resume)", file=sys.stderr, flush=True)
+                os._exit(130)
+
+    threading.Thread(target=watch, name="fjr-tune-sigterm", daemon=True).start()
+    return graceful
 
 
 def _err(msg: str) -> int:
@@ -127,13 +160,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{settings.pso.particles} particles x {settings.pso.iterations} iterations, "
               f"on {where}; out {out}", file=sys.stderr)
 
-        _interrupt_on_signals()
+        graceful = _interrupt_on_signals(study)
         interrupted = False
         try:
             with objective:
                 study.run(objective, progress, command=command)
         except KeyboardInterrupt:
             interrupted = True
+        finally:
+            graceful.set()  # from here on every signal takes the graceful path
         doc = study.document()
         paths = write_reports(doc, out) if doc["trials"] else []
         if interrupted:
