@@ -277,14 +277,14 @@ class Peer:
     """The test as one node on the bus: encodes with fjr_rt.protocol, receives checked frames."""
 
     def __init__(self, bus: HilBus, rx_names: list[str], nonce: int = 0x1234ABCD) -> None:
-        from fjr_rt.protocol import Protocol, Receiver
+        from fjr_rt.protocol import SESSION_SET, Protocol, Receiver
 
         self.hil_bus = bus
         self.bus = bus.open()
         self.proto = Protocol()
-        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=14)
+        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=14, session_names=SESSION_SET)
         self.nonce = nonce
-        self.hb_seq = 0
+        self.peer_nonce: int | None = None  # the session peer named in our heartbeats
         self.seen: list[tuple[str, dict]] = []
         self._rx_ids = {self.proto.frame_id(n) for n in rx_names}
 
@@ -293,8 +293,9 @@ class Peer:
         from fjr_rt.protocol import Protocol
 
         self.proto = Protocol(self.proto.db)
+        self.rx.unbind()
         self.nonce = nonce
-        self.hb_seq = 0
+        self.peer_nonce = None
 
     def send(self, name: str, **values: Any) -> None:
         codec = self.proto.codecs[name]
@@ -302,8 +303,49 @@ class Peer:
         self.bus.send(self.proto.make_message(name, full))
 
     def heartbeat(self, name: str, state: int, mode: int) -> None:
-        self.send(name, state=state, mode=mode, session_nonce=self.nonce, hb_seq=self.hb_seq & 0xFFF)
-        self.hb_seq += 1
+        p = self.peer_nonce
+        self.send(name, state=state, mode=mode, session_nonce=self.nonce,
+                  peer_valid=int(p is not None), peer_nonce_lo=(p or 0) & 0xFFF)
+
+    def bind(self, nonce_controller: int, nonce_emulator: int) -> None:
+        """Protect and accept the session frames of (controller nonce, emulator nonce)."""
+        self.proto.bind(nonce_controller, nonce_emulator)
+        self.rx.bind(nonce_controller, nonce_emulator)
+
+    def bind_as_controller(self, mode: int, timeout: float = 30.0) -> int:
+        """Play the controller's side of the binding with a real emulator; its nonce."""
+        from fjr_rt.protocol import HEARTBEAT_CONTROLLER, HEARTBEAT_EMULATOR
+
+        hb = self.wait_for(HEARTBEAT_EMULATOR, timeout)
+        self.peer_nonce = hb["session_nonce"]
+        end = time.monotonic() + scaled(timeout)
+        while time.monotonic() < end:
+            self.heartbeat(HEARTBEAT_CONTROLLER, 1, mode)
+            n, v = self.recv(0.05)
+            if (n == HEARTBEAT_EMULATOR and v["peer_valid"] and v["session_nonce"] == self.peer_nonce
+                    and v["peer_nonce_lo"] == self.nonce & 0xFFF):
+                self.bind(self.nonce, self.peer_nonce)
+                return self.peer_nonce
+        raise AssertionError("the emulator did not bind to the test's controller")
+
+    def bind_as_emulator(self, state: int, mode: int, timeout: float = 30.0) -> int:
+        """Play the emulator's side of the binding with a real controller; its nonce."""
+        from fjr_rt.protocol import HEARTBEAT_CONTROLLER, HEARTBEAT_EMULATOR
+
+        end = time.monotonic() + scaled(timeout)
+        nxt = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= nxt:
+                self.heartbeat(HEARTBEAT_EMULATOR, state, mode)
+                nxt = time.monotonic() + 0.05
+            n, v = self.recv(0.01)
+            if (n == HEARTBEAT_CONTROLLER and v["peer_valid"]
+                    and v["peer_nonce_lo"] == self.nonce & 0xFFF):
+                self.peer_nonce = v["session_nonce"]
+                self.bind(self.peer_nonce, self.nonce)
+                self.heartbeat(HEARTBEAT_EMULATOR, state, mode)
+                return self.peer_nonce
+        raise AssertionError("no controller claimed the test's emulator")
 
     def recv(self, timeout: float) -> tuple[str | None, dict | None]:
         msg = self.bus.recv(timeout)

@@ -57,7 +57,7 @@ def test_emulator_watchdog_lockstep_latches_until_reenable(procs, hil_bus, tmp_p
     emu.wait_event("state", new="operational", timeout=60)
     peer = Peer(hil_bus, EMU_RX)
     try:
-        peer.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, LOCKSTEP)
+        peer.bind_as_controller(LOCKSTEP)
         u = (1.5, -2.0)  # exact on the CMD scaling (1/512 V)
 
         def step(cycle: int, enable: int | None = 1) -> dict:
@@ -83,16 +83,24 @@ def test_emulator_watchdog_lockstep_latches_until_reenable(procs, hil_bus, tmp_p
         assert fb["fault1"] == 1
         fb = step(11, 1)  # ... and enable = 1 re-enables
         assert fb["fault1"] == fb["fault2"] == 0 and fb["enabled1"] == 1 and fb["cmd_seq_echo"] == 10
-        # a controller that restarts (new session nonce) latches the drive again
-        peer.restart(0x0BADCAFE)
-        for _ in range(2):  # a restarted peer's first frame may be a counter jump (rejected)
-            peer.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, LOCKSTEP)
-            time.sleep(0.05)
-        fb = step(12, 1)
-        assert fb["fault1"] == 1
+        # another controller (new session nonce) claiming this drive changes nothing ...
+        other = Peer(hil_bus, EMU_RX, nonce=0x0BADCAFE)
+        try:
+            other.peer_nonce = peer.peer_nonce
+            for _ in range(2):
+                other.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, LOCKSTEP)
+                time.sleep(0.05)
+            other.send(CMD, u1=-7.0, u2=7.0, enable1=1, enable2=1, cmd_seq=11)  # its own session
+        finally:
+            other.close()
+        fb = step(12, 1)  # ... the bound session drives on
+        assert fb["fault1"] == 0 and fb["cmd_seq_echo"] == 11
+        emu.wait_event("foreign_controller", nonce="0badcafe", timeout=10)
+        # a restarted controller (new nonce, silent old session) binds only after the old
+        # session is released, and must re-enable the drive itself
         peer.drain(0.1)
         reasons = [v["reason"] for v in peer.received(EMCY_EMULATOR)]
-        assert reasons == [REASON["command_timeout"], REASON["peer_restarted"]], reasons
+        assert reasons == [REASON["command_timeout"]], reasons
     finally:
         peer.close()
     emu.signal(signal.SIGTERM)
@@ -107,12 +115,13 @@ def test_emulator_watchdog_lockstep_latches_until_reenable(procs, hil_bus, tmp_p
     for s in (8, 9, 10):
         assert uu(s) == (0.0, 0.0) and lat(s) == 1, s
     assert uu(11) == u and lat(11) == 0
-    assert uu(12) == (0.0, 0.0) and lat(12) == 1
+    assert uu(12) == u and lat(12) == 0  # the other controller's command was never applied
     kinds = [(e["event"], e.get("reason")) for e in emu.events()]
-    assert ("drive_latched", "command_timeout") in kinds and ("drive_latched", "peer_restarted") in kinds
+    assert ("drive_latched", "command_timeout") in kinds
     assert ("drive_reenabled", None) in kinds
     s = emu.summary()
-    assert s["latches"] == 2 and s["stop_signal"] == "SIGTERM"
+    assert s["latches"] == 1 and s["stop_signal"] == "SIGTERM"
+    assert s["frames_received"]["errors"].get("foreign_session", 0) >= 1
 
 
 def _stream(peer: Peer, duration: float, seq0: int, enable: int = 1, period: float = TS):
@@ -168,7 +177,7 @@ def test_emulator_watchdog_realtime_latches_until_reenable(procs, hil_bus, tmp_p
     emu.wait_event("state", new="pre_operational", timeout=60)
     peer = Peer(hil_bus, EMU_RX)
     try:
-        peer.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, REALTIME)
+        peer.bind_as_controller(REALTIME)
         seq, _ = _stream(peer, 0.4, 0)
         last = seq - 1
         time.sleep(0.1)  # silence: > 3 periods
@@ -204,6 +213,8 @@ def _feedback(peer: Peer) -> None:
 
 
 def _play_emulator(peer: Peer, duration: float, feedback: bool = True) -> None:
+    if peer.peer_nonce is None:
+        peer.bind_as_emulator(OPERATIONAL, REALTIME)
     end = time.monotonic() + duration
     next_hb = 0.0
     while time.monotonic() < end:
@@ -263,8 +274,12 @@ def test_controller_peer_restart_is_not_resumed(procs, hil_bus, tmp_path):
     try:
         _play_emulator(peer, 0.3)
         ctl.wait_event("state", new="operational", timeout=10)
-        peer.restart(0xBBBB0002)  # a new emulator process: new nonce, counters from 0
-        _play_emulator(peer, 0.5)
+        peer.restart(0xBBBB0002)  # a new emulator process: new nonce, counters from 0, unbound
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)
+            _feedback(peer)  # unbound feedback: not believed
+            peer.drain(TS)
     finally:
         peer.close()
     assert ctl.wait(30) == 3, ctl.stderr()

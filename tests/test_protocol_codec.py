@@ -123,7 +123,7 @@ def test_decode_rejects_out_of_range_raw():
         assert rx.receive_raw(0x201, bytes(frame))[1] is None
     hb = DB.get_message_by_name("HEARTBEAT_EMULATOR")
     frame = bytearray(hb.encode({"crc": 0, "counter": 0, "state": 9, "mode": 3,
-                                 "session_nonce": 1, "hb_seq": 0}, scaling=False, strict=False))
+                                 "session_nonce": 1, "peer_valid": 0, "peer_nonce_lo": 0}, scaling=False, strict=False))
     frame[0] = crc8_e2e(PROTO.codecs["HEARTBEAT_EMULATOR"].data_id, frame[1:])
     assert PROTO.codecs["HEARTBEAT_EMULATOR"].decode(bytes(frame))[0] == 5  # state 9 unknown
     assert rx.receive_raw(0x702, bytes(frame))[2].name == "ERROR"

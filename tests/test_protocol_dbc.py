@@ -106,7 +106,7 @@ def test_candump_capture_decodes_with_cantools_cli(tmp_path):
         (FB_ENC2, {"theta2": -0.5, "theta_m2": 12.0}),
         (FB_DRIVE, {"ia1": 3.0, "ia2": -2.5, "enabled1": 1, "saturating1": 0, "fault1": 0,
                     "enabled2": 1, "saturating2": 1, "fault2": 0, "cmd_seq_echo": 7}),
-        (HEARTBEAT_EMULATOR, {"state": 2, "mode": 1, "session_nonce": 0xDEADBEEF, "hb_seq": 1}),
+        (HEARTBEAT_EMULATOR, {"state": 2, "mode": 1, "session_nonce": 0xDEADBEEF, "peer_valid": 1, "peer_nonce_lo": 0x123}),
     ]
     with can.Logger(str(log)) as writer:
         assert isinstance(writer, can.CanutilsLogWriter)

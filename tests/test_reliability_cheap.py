@@ -75,7 +75,11 @@ def test_corrupted_frames_all_rejected_and_counted_lockstep(tmp_path, offline_ca
         # frames queued before a node ran are logged and discarded unclassified (node.discard_backlog)
         backlog = sum(e.get("frames", 0) for e in events(res.out / name) if e["event"] == "rx_backlog_discarded")
         assert f[d]["extra_corrupted"] == f[d]["frames"] > 0
-        assert c["ERROR"] == rx["errors"].get("crc", 0)  # every rejection is the CRC's
+        # every rejection is the CRC's: a corrupted session frame whose bits happen to give a
+        # valid unbound CRC (about 1 in 256) is told apart as foreign_session
+        errs = rx["errors"]
+        assert c["ERROR"] == errs.get("crc", 0) + errs.get("foreign_session", 0), errs
+        assert errs.get("foreign_session", 0) <= max(5, errs.get("crc", 0) // 50), errs
         assert c["REPEATED"] == c["WRONG_SEQUENCE"] == c["OK_SOME_LOST"] == 0
         # all that reached the receiver was classified; at most the last pulled frame is unread
         assert 2 * f[d]["frames"] - 1 <= c["OK"] + c["ERROR"] + backlog <= 2 * f[d]["frames"]
@@ -133,9 +137,12 @@ def test_silence_latches_then_recovers_only_by_explicit_reenable(tmp_path):
     import can
 
     from fjr_rt.protocol import CMD, Protocol
+    from fjr_rt.protocol.e2e import session_crc_seed
 
     proto = Protocol()
-    fid, dec = proto.frame_id(CMD), proto.codecs[CMD].decode
+    codec = proto.codecs[CMD]
+    nc, ne = (int(n, 16) for n in res.emulator["session"])  # CMD is protected for the session
+    fid, dec = codec.frame_id, codec.with_seed(session_crc_seed(codec.data_id, nc, ne))[1]
     i_en = proto.signal_names(CMD).index("enable1")
     with can.LogReader(str(out / "emulator" / "frames.log")) as r:
         cmds = [(m.timestamp, dec(bytes(m.data))) for m in r if m.arbitration_id == fid]

@@ -38,6 +38,7 @@ from .dbc_gen import (
     SYNC,
     generate_dbc,
 )
+from .dbc_gen import SESSION_SET
 from .e2e import DEFAULT_MAX_DELTA_COUNTER, CounterChecker, FrameStatus, crc8, crc8_e2e
 from .endpoint import Protocol, Receiver, default_dbc_path, load_database
 
@@ -49,6 +50,6 @@ __all__ = [
     "CMD", "CONTROLLER_TX", "CounterChecker", "DEFAULT_MAX_DELTA_COUNTER", "EMCY_CONTROLLER",
     "EMCY_EMULATOR", "EMCY_REASONS", "EMULATOR_TX", "FB_DRIVE", "FB_ENC1", "FB_ENC2",
     "FrameStatus", "HEARTBEAT_CONTROLLER", "HEARTBEAT_EMULATOR", "LOCKSTEP_SET", "MessageCodec",
-    "NODE_IDS", "NODE_STATES", "Protocol", "REALTIME_SET", "RUN_MODES", "Receiver", "SYNC",
+    "NODE_IDS", "NODE_STATES", "Protocol", "REALTIME_SET", "RUN_MODES", "Receiver", "SESSION_SET", "SYNC",
     "build_codecs", "crc8", "crc8_e2e", "default_dbc_path", "generate_dbc", "load_database",
 ]

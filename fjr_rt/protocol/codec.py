@@ -157,10 +157,16 @@ class MessageCodec:
         self.reserved_mask: int = ((1 << 64) - 1) & ~used
         self.encode: Callable[..., bytes]
         self.decode: Callable[[Any], tuple[int, int, tuple | None]]
-        self.encode, self.decode, self.source = self._compile()
+        self.encode, self.decode, self.source = self._compile(self.crc_seed)
+
+    def with_seed(self, seed: int) -> tuple[Callable[..., bytes], Callable[[Any], tuple]]:
+        """(encode, decode) of this message with CRC seed ``seed`` (a session seed, see
+        :func:`fjr_rt.protocol.e2e.session_crc_seed`); compiled once per call."""
+        enc, dec, _ = self._compile(seed)
+        return enc, dec
 
     # ------------------------------------------------------------------ codegen
-    def _compile(self) -> tuple[Callable, Callable, str]:
+    def _compile(self, seed: int) -> tuple[Callable, Callable, str]:
         ns: dict[str, Any] = {"_T": CRC8_TABLE, "_PACK": _PACK, "_UNPACK": _UNPACK,
                               "_floor": math.floor}
         args = [f"v{i}" for i in range(len(self.signals))]
@@ -191,7 +197,7 @@ class MessageCodec:
             words.append(f"{term} << {s.start}" if s.start else term)
         words.append("(counter & 15) << 8")
         enc.append(f"    w = {' | '.join(words)}")
-        enc.append(f"    c = _T[{self.crc_seed} ^ (w >> 8 & 255)]")
+        enc.append(f"    c = _T[{seed} ^ (w >> 8 & 255)]")
         for k in range(2, 8):
             enc.append(f"    c = _T[c ^ (w >> {8 * k} & 255)]")
         enc.append("    return _PACK(w | c)")
@@ -199,7 +205,7 @@ class MessageCodec:
         dec = ["def decode(data):",
                "    if len(data) != 8: return 1, -1, None",
                "    w = _UNPACK(data)[0]",
-               f"    c = _T[{self.crc_seed} ^ (w >> 8 & 255)]"]
+               f"    c = _T[{seed} ^ (w >> 8 & 255)]"]
         for k in range(2, 8):
             dec.append(f"    c = _T[c ^ (w >> {8 * k} & 255)]")
         dec += ["    if c != w & 255: return 2, -1, None",

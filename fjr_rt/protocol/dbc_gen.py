@@ -19,6 +19,10 @@ Layout rules common to every frame (classic CAN, 11-bit ID, DLC 8, Intel order):
   (15 is reserved and always rejected);
 * bits 12..63: payload; bits not covered by a signal are reserved, sent as 0
   and a frame with a non-zero reserved bit is rejected.
+
+Session binding (:mod:`fjr_rt.protocol.session`): every message but the heartbeats
+is protected for one controller/emulator session once the pair is bound; its CRC is
+then seeded with both session nonces instead of the data ID alone.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from decimal import Decimal
 from plant_emulator import sensors
 from plant_emulator.sensors import SignalResolution
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 NODE_CONTROLLER = "CONTROLLER"
 NODE_EMULATOR = "EMULATOR"
@@ -68,6 +72,8 @@ EMCY_REASONS = {
     8: "envelope_exceeded",
     9: "deadline_overrun",
     10: "internal_error",
+    11: "drive_owned",
+    12: "session_lost",
 }
 NODE_STATES = {0: "boot", 1: "pre_operational", 2: "operational", 3: "fault", 4: "stopping"}
 RUN_MODES = {0: "unknown", 1: "lockstep", 2: "realtime"}
@@ -174,9 +180,12 @@ def messages() -> tuple[MessageDef, ...]:
                        comment="Node state."),
              SignalDef("mode", 16, 2, minimum=0, maximum=max(RUN_MODES), choices=RUN_MODES,
                        comment="Timing mode the node runs in."),
+             _flag("peer_valid", 18, "peer_nonce_lo names the session this node claims (controller) "
+                   "or is bound to (emulator)."),
              SignalDef("session_nonce", 20, 32,
-                       comment="Random per process start: a new value means the peer restarted."),
-             SignalDef("hb_seq", 52, 12, comment="Heartbeat sequence number (mod 4096).")),
+                       comment="Random per process start: this node's session nonce."),
+             SignalDef("peer_nonce_lo", 52, 12,
+                       comment="Low 12 bits of the peer's session nonce (session binding).")),
             f"Heartbeat / boot-up of the {node.lower()} (first frame after start is state boot).",
             cycle_time_ms=100,
         )
@@ -239,6 +248,8 @@ def messages() -> tuple[MessageDef, ...]:
 REALTIME_SET = (CMD, FB_ENC1, FB_ENC2, FB_DRIVE)
 LOCKSTEP_SET = (SYNC, CMD, FB_ENC1, FB_ENC2, FB_DRIVE)
 HEARTBEAT_SET = (HEARTBEAT_CONTROLLER, HEARTBEAT_EMULATOR)
+#: Messages protected for the bound session (everything but the heartbeats, which bind).
+SESSION_SET = (SYNC, EMCY_CONTROLLER, EMCY_EMULATOR, FB_ENC1, FB_ENC2, FB_DRIVE, CMD)
 
 
 def _dec(x: float) -> str:

@@ -89,9 +89,25 @@ def data_id_crc_seed(data_id: int) -> int:
     return crc8(bytes((data_id & 0xFF, (data_id >> 8) & 0xFF)))
 
 
-def crc8_e2e(data_id: int, payload7: bytes | bytearray | memoryview) -> int:
-    """E2E CRC of a frame: data-ID low, data-ID high, then ``payload7`` (= bytes 1..7)."""
-    return crc8(payload7, data_id_crc_seed(data_id))
+def session_crc_seed(data_id: int, nonce_controller: int, nonce_emulator: int) -> int:
+    """CRC seed of a message bound to one session: the CRC state after the data-ID bytes
+    and both 32-bit session nonces (little-endian, controller's first).
+
+    Never equal to the unbound seed :func:`data_id_crc_seed`: CRC-8/0x1D continued over the
+    same 7 data bytes from two different states always differs (the polynomial is
+    primitive, so the state map is a bijection), hence a frame protected for no session
+    (or, with probability 255/256 per message, for another one) never passes."""
+    base = data_id_crc_seed(data_id)
+    seed = crc8(nonce_controller.to_bytes(4, "little") + nonce_emulator.to_bytes(4, "little"), base)
+    while seed == base:  # 1 in 256: step on deterministically (both ends do the same)
+        seed = crc8(b"\x00", seed)
+    return seed
+
+
+def crc8_e2e(data_id: int, payload7: bytes | bytearray | memoryview, seed: int | None = None) -> int:
+    """E2E CRC of a frame: data-ID low, data-ID high, then ``payload7`` (= bytes 1..7);
+    ``seed`` replaces the data-ID state (a session seed, :func:`session_crc_seed`)."""
+    return crc8(payload7, data_id_crc_seed(data_id) if seed is None else seed)
 
 
 class FrameStatus(enum.IntEnum):

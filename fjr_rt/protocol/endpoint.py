@@ -11,14 +11,22 @@ import can
 import cantools
 
 from .codec import ERROR_NAMES, MessageCodec, build_codecs
-from .e2e import COUNTER_MODULO, DEFAULT_MAX_DELTA_COUNTER, CounterChecker, FrameStatus
+from .dbc_gen import SESSION_SET
+from .e2e import (COUNTER_MODULO, DEFAULT_MAX_DELTA_COUNTER, CounterChecker, FrameStatus,
+                  session_crc_seed)
 
 #: Extra error codes of the receive path (beside codec.E_*).
 E_UNKNOWN_ID = 10
 E_FRAME_TYPE = 11  # remote, error or extended-ID frame
 E_MALFORMED = 12  # data or message object of the wrong type (never from a real bus)
+E_UNBOUND = 13  # a session message while no session is bound (nothing may move the drive)
+E_FOREIGN = 14  # valid for no session or another one (a second controller, a DBC-only rogue)
 RX_ERROR_NAMES = {**ERROR_NAMES, E_UNKNOWN_ID: "unknown_id", E_FRAME_TYPE: "frame_type",
-                  E_MALFORMED: "malformed"}
+                  E_MALFORMED: "malformed", E_UNBOUND: "unbound", E_FOREIGN: "foreign_session"}
+
+
+def _unbound(_data: Any) -> tuple[int, int, None]:
+    return E_UNBOUND, -1, None
 
 
 def default_dbc_path() -> Path:
@@ -48,6 +56,22 @@ class Protocol:
         self.codecs: dict[str, MessageCodec] = build_codecs(self.db)
         self.by_id: dict[int, MessageCodec] = {c.frame_id: c for c in self.codecs.values()}
         self._tx_counter: dict[str, int] = dict.fromkeys(self.codecs, 0)
+        # current encoder of each message (session-seeded ones swapped in by bind())
+        self._enc: dict[str, Callable[..., bytes]] = {n: c.encode for n, c in self.codecs.items()}
+        self.session: tuple[int, int] | None = None
+
+    def bind(self, nonce_controller: int, nonce_emulator: int,
+             names: Iterable[str] = SESSION_SET) -> None:
+        """Protect ``names`` for the session (controller nonce, emulator nonce) from now on."""
+        for n in names:
+            c = self.codecs[n]
+            self._enc[n] = c.with_seed(session_crc_seed(c.data_id, nonce_controller, nonce_emulator))[0]
+        self.session = (nonce_controller, nonce_emulator)
+
+    def unbind(self) -> None:
+        """Back to the unbound (data-ID seeded) encoders."""
+        self._enc.update({n: c.encode for n, c in self.codecs.items()})
+        self.session = None
 
     def signal_names(self, name: str) -> tuple[str, ...]:
         return self.codecs[name].signal_names
@@ -64,19 +88,20 @@ class Protocol:
     def encode(self, name: str, values: dict[str, Any]) -> bytes:
         """Encode one frame of ``name``; CRC and rolling counter are filled in."""
         codec = self.codecs[name]
-        data = codec.encode_dict(values, self._tx_counter[name])
+        codec.encode_dict(values, 0)  # checks the signal names
+        data = self._enc[name](*(values[n] for n in codec.signal_names), self._tx_counter[name])
         self._tx_counter[name] = (self._tx_counter[name] + 1) % COUNTER_MODULO
         return data
 
     def encoder(self, name: str) -> Callable[..., bytes]:
         """Fast positional encoder of ``name`` sharing this Protocol's tx counter."""
-        enc = self.codecs[name].encode
+        encs = self._enc
         counters = self._tx_counter
 
         def encode(*values: Any) -> bytes:
             c = counters[name]
             counters[name] = c + 1 if c < COUNTER_MODULO - 1 else 0
-            return enc(*values, c)
+            return encs[name](*values, c)
 
         encode.__name__ = f"encode_{name}"
         encode.__doc__ = f"{name}({', '.join(self.codecs[name].signal_names)}) -> bytes"
@@ -112,6 +137,11 @@ class Receiver:
     controller subscribes to the emulator's frames); frames of other known
     messages are IGNORED (counted, not checked). Default: all messages.
 
+    ``session_names`` are the messages protected for a bound session: until
+    :meth:`bind` they are rejected (ERROR, reason ``unbound``); once bound, only frames
+    protected for that session pass, and one valid for no session (unbound CRC) is
+    reason ``foreign_session``. Default: none (every message checked unbound).
+
     Counters: ``counts`` (FrameStatus -> n), ``counts_by_id`` (frame ID ->
     Counter of FrameStatus, unknown IDs included), ``error_counts``
     (error reason name -> n), ``lost`` (frame ID -> frames known lost from
@@ -120,7 +150,8 @@ class Receiver:
 
     def __init__(self, db: cantools.database.can.Database | Protocol | None = None,
                  names: Iterable[str] | None = None,
-                 max_delta_counter: int = DEFAULT_MAX_DELTA_COUNTER) -> None:
+                 max_delta_counter: int = DEFAULT_MAX_DELTA_COUNTER,
+                 session_names: Iterable[str] | None = None) -> None:
         if isinstance(db, Protocol):
             codecs = db.codecs
         else:
@@ -137,6 +168,12 @@ class Receiver:
             for n, c in codecs.items() if n in wanted}
         self._ignored: frozenset[int] = frozenset(
             c.frame_id for n, c in codecs.items() if n not in wanted)
+        # session-protected subscribed messages: frame_id -> unbound decode (for E_FOREIGN)
+        self._session: dict[int, Callable] = {
+            codecs[n].frame_id: codecs[n].decode for n in (session_names or ()) if n in wanted}
+        self.session: tuple[int, int] | None = None
+        for fid in self._session:
+            self._swap(fid, _unbound)
         self.counts: Counter[FrameStatus] = Counter({s: 0 for s in FrameStatus})
         self.counts_by_id: dict[int, Counter[FrameStatus]] = {}
         self.error_counts: Counter[str] = Counter()
@@ -149,6 +186,25 @@ class Receiver:
         for n, _dec, checker, _names in self._sub.values():
             if name is None or n == name:
                 checker.reset()
+
+    def _swap(self, fid: int, decode: Callable) -> None:
+        name, _dec, checker, names = self._sub[fid]
+        self._sub[fid] = (name, decode, checker, names)
+
+    def bind(self, nonce_controller: int, nonce_emulator: int) -> None:
+        """Accept the session messages protected for this session only (counters reset)."""
+        for fid in self._session:
+            c = self.codecs[self._sub[fid][0]]
+            self._swap(fid, c.with_seed(session_crc_seed(c.data_id, nonce_controller, nonce_emulator))[1])
+            self._sub[fid][2].reset()
+        self.session = (nonce_controller, nonce_emulator)
+
+    def unbind(self) -> None:
+        """Reject the session messages again (no session bound)."""
+        for fid in self._session:
+            self._swap(fid, _unbound)
+            self._sub[fid][2].reset()
+        self.session = None
 
     @property
     def lost(self) -> dict[int, int]:
@@ -210,6 +266,9 @@ class Receiver:
             name, decode, checker, _ = entry
             err, counter, values = decode(data)
             if err:
+                if err == 2 and arbitration_id in self._session and self.session is not None \
+                        and not self._session[arbitration_id](data)[0]:
+                    err = E_FOREIGN  # CRC valid unbound: a frame of no session / a stranger
                 return self._error(arbitration_id, err)
             status = checker.check(counter)
             self._count(arbitration_id, status)

@@ -9,8 +9,15 @@ Real-time: cycles on absolute deadlines; each uses the newest valid feedback.
 
 Safety: no fresh valid feedback for ``watchdog_periods`` periods (real-time) or within
 ``lockstep_timeout`` (lock-step) -> zero commands and FAULT; no peer within
-``startup_timeout`` -> FAULT; a peer with a new session nonce -> FAULT (never resumed
-silently); SIGINT/SIGTERM -> zero voltage, flush, exit 0.
+``startup_timeout`` -> FAULT; SIGINT/SIGTERM -> zero voltage, flush, exit 0.
+
+Session binding: the controller claims the emulator's session nonce in its heartbeat and
+runs only once the emulator's heartbeat confirms it is bound to this controller; then only
+frames protected for the pair's session are believed. An emulator bound to another
+controller for longer than ``session_timeout`` (plus two heartbeats) makes this one refuse:
+FAULT ``drive_owned``, "another controller owns this drive", nothing sent to the drive.
+An emulator heartbeat with another nonce is logged, not believed; if the feedback then
+stops, the watchdog FAULT is reported as ``peer_restarted`` (never resumed silently).
 """
 
 from __future__ import annotations
@@ -90,7 +97,11 @@ class ControllerNode(BusNode):
         d = ix[FB_DRIVE]
         self._i_drive = (d["ia1"], d["ia2"], d["fault1"], d["fault2"], d["cmd_seq_echo"])
         h = ix[HEARTBEAT_EMULATOR]
-        self._i_hb = (h["session_nonce"], h["state"], h["mode"])
+        self._i_hb = (h["session_nonce"], h["state"], h["mode"], h["peer_valid"], h["peer_nonce_lo"])
+        self.owned_since: float | None = None  # emulator seen bound to another controller
+        self.owner: int | None = None
+        self.restart_suspect: int | None = None  # another emulator nonce seen while bound
+        self.lost_suspect: int | None = None  # the bound emulator said it released us
         self._hb_id = self.proto.frame_id(HEARTBEAT_EMULATOR)
         self._hb_decode = self.proto.codecs[HEARTBEAT_EMULATOR].decode
         e = ix[EMCY_EMULATOR]
@@ -136,26 +147,70 @@ class ControllerNode(BusNode):
             a, b, c, d = self._i_enc
             self._enc[name] = (values[a], values[b]) if name == FB_ENC1 else (values[c], values[d])
         elif name == HEARTBEAT_EMULATOR:
-            i_nonce, i_state, i_mode = self._i_hb
-            if self.peer.update(values[i_nonce], values[i_state], values[i_mode], t):
-                self.fault("peer_restarted", detail=values[i_nonce])
-            elif values[i_mode] not in (0, MODE_CODES[self.mode]):
-                self.fault("invalid_data", detail=values[i_mode], why="peer runs another timing mode")
+            self._on_heartbeat(values, t)
         elif name == EMCY_EMULATOR:
             ir, idt = self._i_emcy
             self.rec.event("peer_emergency", reason=EMCY_REASONS.get(values[ir], values[ir]),
                            detail=values[idt])
 
+    def _on_heartbeat(self, values: tuple, t: float) -> None:
+        i_nonce, i_state, i_mode, i_valid, i_peer = self._i_hb
+        nonce, valid, peer_lo = values[i_nonce], values[i_valid], values[i_peer]
+        mine = bool(valid) and peer_lo == self.nonce & 0xFFF
+        if self.session is None:
+            if mine:
+                self.peer.update(nonce, values[i_state], values[i_mode], t)
+                self.bind_session(self.nonce, nonce)
+                self.hb_peer = nonce
+                self.owned_since = None
+            elif valid:  # bound to another controller
+                if self.owned_since is None:
+                    self.owned_since = t
+                    self.owner = peer_lo
+                    self.rec.event("drive_owned", emulator=f"{nonce:08x}", owner_lo=f"{peer_lo:03x}",
+                                   why="another controller owns this drive")
+                self.hb_peer = nonce  # keep claiming: it is ours if the owner goes away
+            else:  # an unbound emulator: claim it (the emulator binds, then confirms)
+                self.owned_since = None
+                if self.hb_peer != nonce:
+                    self.hb_peer = nonce
+                    self.heartbeat(now(), force=True)
+            return
+        if nonce != self.session[1]:
+            # a restarted emulator or a spoofed heartbeat: not believed; if the feedback of
+            # the bound session stops, the watchdog fault says peer_restarted
+            self.restart_suspect = nonce
+            self.note_foreign("foreign_emulator", nonce, why="emulator heartbeat of another session")
+            return
+        self.peer.update(nonce, values[i_state], values[i_mode], t)
+        if not mine:
+            # not believed on its own (a copied nonce would be a one-frame denial of service):
+            # a really released session's feedback stops, and the watchdog says session_lost
+            if self.lost_suspect is None:
+                self.rec.event("session_release_seen", emulator=f"{nonce:08x}")
+            self.lost_suspect = nonce
+        elif values[i_mode] not in (0, MODE_CODES[self.mode]):
+            self.fault("invalid_data", detail=values[i_mode], why="peer runs another timing mode")
+
     def on_out_of_sequence(self, msg) -> None:
         """A restarted emulator's first heartbeat is usually out of sequence (its counters
-        start again at 0) and is rejected; its feedback resyncs one frame later. Without this
-        the controller ran up to one heartbeat period on the new emulator before noticing."""
-        if msg.arbitration_id != self._hb_id or self.peer.nonce is None:
+        start again at 0) and is rejected: note its nonce all the same (logged, not believed)."""
+        if msg.arbitration_id != self._hb_id or self.session is None:
             return
         err, _counter, values = self._hb_decode(msg.data)
         i_nonce = self._i_hb[0]
-        if not err and values[i_nonce] != self.peer.nonce:
-            self.fault("peer_restarted", detail=values[i_nonce], why="new session nonce (counter out of sequence)")
+        if not err and values[i_nonce] != self.session[1]:
+            self.restart_suspect = values[i_nonce]
+            self.note_foreign("foreign_emulator", values[i_nonce], why="emulator heartbeat of another session")
+
+    def feedback_fault(self, k: int, why: str) -> None:
+        """The feedback watchdog: peer_restarted when another emulator session was seen."""
+        if self.restart_suspect is not None:
+            self.fault("peer_restarted", detail=self.restart_suspect, why=why)
+        elif self.lost_suspect is not None:
+            self.fault("session_lost", detail=self.lost_suspect, why=why)
+        else:
+            self.fault("feedback_timeout", detail=k, why=why)
 
     # -- control -------------------------------------------------------------------
     def control(self, k: int, late: float, fb_age: float) -> None:
@@ -203,6 +258,10 @@ class ControllerNode(BusNode):
             return
         self.fault_reason = reason
         self.set_state("fault", reason=reason, detail=detail, **info)
+        if reason == "drive_owned":  # not ours: send the drive nothing at all
+            self.hb_peer = None
+            self.heartbeat(now(), force=True)
+            return
         self.safe_stop_commands()
         self.emergency(reason, detail)
         self.heartbeat(now(), force=True)
@@ -211,12 +270,18 @@ class ControllerNode(BusNode):
     def wait_for_peer(self, deadline: float) -> bool:
         """PRE_OPERATIONAL: heartbeats out, until the emulator's heartbeat arrives."""
         self.set_state("pre_operational")
-        while self.peer.nonce is None and self.state != "fault":
+        owner_wait = self.opts.session_timeout + 2 * self.opts.heartbeat_period
+        while self.session is None and self.state != "fault":
             if self.stop_requested:
                 return False
             t = now()
+            if self.owned_since is not None and t - self.owned_since > owner_wait:
+                self.fault("drive_owned", detail=self.owner or 0,
+                           why="another controller owns this drive")
+                return False
             if t > deadline:
-                self.fault("startup_timeout", why="no emulator heartbeat")
+                self.fault("startup_timeout", why="no emulator heartbeat" if self.hb_peer is None
+                           else "the emulator did not bind to this controller")
                 return False
             self.heartbeat(t)
             self.pump(min(t + 0.02, deadline))
@@ -286,7 +351,7 @@ class ControllerNode(BusNode):
             if not self._await_feedback(k % SEQ_MOD, now() + self.opts.lockstep_timeout):
                 if self.stop_requested or self.state == "fault":
                     break
-                self.fault("feedback_timeout", detail=k, why=f"no lock-step reply for cycle {k + 1}")
+                self.feedback_fault(k, f"no lock-step reply for cycle {k + 1}")
                 break
 
     def _run_realtime(self) -> None:
@@ -315,8 +380,7 @@ class ControllerNode(BusNode):
                 break
             fb_age = t_wake - self.fb_time
             if fb_age > watchdog:
-                self.fault("feedback_timeout", detail=k,
-                           why=f"no fresh valid feedback for {fb_age * 1e3:.1f} ms at cycle {k}")
+                self.feedback_fault(k, f"no fresh valid feedback for {fb_age * 1e3:.1f} ms at cycle {k}")
                 break
             if self.drive_fault:
                 if self.opts.on_drive_fault == "fault":

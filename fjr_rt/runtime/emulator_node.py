@@ -6,7 +6,14 @@ The plant is :func:`plant_emulator.dynamics.rk4_period` and the sensors are
 Drive: a command applies only while the drive is enabled. Without a valid command for
 ``watchdog_periods`` control periods the drive latches a fault and applies 0 V from its
 next step until an explicit re-enable: a command with enable = 0 followed by one with
-enable = 1. A controller with a new session nonce also latches the fault.
+enable = 1, both of the bound session.
+
+Session binding: the emulator binds to the first controller whose heartbeat claims the
+emulator's session nonce; from then on only frames protected for that session (CRC seeded
+with both nonces) are applied. Another controller's heartbeat is logged
+(``foreign_controller``) and changes nothing. Without any frame of the bound session for
+``session_timeout`` the session is released (drive latched if it was enabled) and a new
+controller may bind; it must re-enable the drive explicitly.
 
 Lock-step: SYNC(c) integrates [t_{c-1}, t_c] with CMD(seq c-1) and publishes x(t_c);
 SYNC(0) publishes x(t_0). Real-time: the plant is held at its initial state (and its
@@ -87,7 +94,9 @@ class EmulatorNode(BusNode):
         self._i_cmd = (c["u1"], c["u2"], c["enable1"], c["enable2"], c["cmd_seq"])
         self._i_sync = ix[SYNC]["cycle"]
         h = ix[HEARTBEAT_CONTROLLER]
-        self._i_hb = (h["session_nonce"], h["state"], h["mode"])
+        self._i_hb = (h["session_nonce"], h["state"], h["mode"], h["peer_valid"], h["peer_nonce_lo"])
+        self._hb_ctl_id = self.proto.frame_id(HEARTBEAT_CONTROLLER)
+        self._hb_ctl_decode = self.proto.codecs[HEARTBEAT_CONTROLLER].decode
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -130,20 +139,59 @@ class EmulatorNode(BusNode):
         else:
             self.enabled = True
 
+    def _on_heartbeat(self, values: tuple, t: float) -> None:
+        i_nonce, i_state, i_mode, i_valid, i_peer = self._i_hb
+        nonce = values[i_nonce]
+        claims_me = bool(values[i_valid]) and values[i_peer] == self.nonce & 0xFFF
+        if self.session is None:
+            if claims_me:
+                self.peer = PeerTracker()
+                self.peer.update(nonce, values[i_state], values[i_mode], t)
+                self.disable_seen = False  # a re-enable must come wholly from this session
+                self.rx.reset()
+                self.bind_session(nonce, self.nonce)
+                self.hb_peer = nonce
+                self.heartbeat(now(), force=True)  # confirm at once
+            return
+        if nonce == self.session[0]:
+            self.peer.update(nonce, values[i_state], values[i_mode], t)
+        else:
+            self.note_foreign("foreign_controller", nonce, claims_this_drive=claims_me,
+                              why="another controller owns this drive" if claims_me
+                              else "another controller on the bus")
+
+    def on_out_of_sequence(self, msg) -> None:
+        """A second controller's heartbeats interleave with the bound one's on the same ID, so
+        the counter check rejects many of them: still note who sent them (logged only)."""
+        if msg.arbitration_id != self._hb_ctl_id or self.session is None:
+            return
+        err, _counter, values = self._hb_ctl_decode(msg.data)
+        if not err and values[self._i_hb[0]] != self.session[0]:
+            self._on_heartbeat(values, now())
+
+    def check_session(self, t: float) -> None:
+        """Release a bound session silent for ``session_timeout`` (its controller is gone)."""
+        if self.session is not None and t - self.peer.last_seen > self.opts.session_timeout:
+            if self.enabled and not self.latched:
+                self.latch("session_lost")
+            self.enabled = False
+            self.disable_seen = False
+            self.release_session(f"no frame of the bound session for {self.opts.session_timeout} s")
+            self.hb_peer = None
+            self.heartbeat(t, force=True)
+
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
         if name is None:
             return
+        if self.session is not None and name != HEARTBEAT_CONTROLLER:
+            self.peer.last_seen = t  # any frame of the bound session proves it alive
         if name == CMD:
             self._on_command(values, t)
         elif name == SYNC:
             if self.mode == "lockstep":
                 self.lockstep_step(values[self._i_sync])
         elif name == HEARTBEAT_CONTROLLER:
-            i_nonce, i_state, i_mode = self._i_hb
-            if self.peer.update(values[i_nonce], values[i_state], values[i_mode], t):
-                self.rec.event("peer_restarted", nonce=f"{values[i_nonce]:08x}")
-                self.latch("peer_restarted", values[i_nonce])
-                self.rx.reset()  # the new peer's counters start afresh
+            self._on_heartbeat(values, t)
         elif name == EMCY_CONTROLLER:
             self.rec.event("peer_emergency", values=list(values))
 
@@ -217,6 +265,7 @@ class EmulatorNode(BusNode):
             t = now()
             if end is not None and t > end:
                 break
+            self.check_session(t)
             self.heartbeat(t)
             name, values, ta = self.poll(0.05)
             if name is not None:
@@ -239,11 +288,14 @@ class EmulatorNode(BusNode):
             t = now()
             if end is not None and t > end:
                 return
+            self.check_session(t)
             self.heartbeat(t)
             self.publish()
             self.rec.maybe_flush()
             self.pump(grid.deadline)
             grid.advance(now())
+        if self.stop_requested:  # stopped before any controller started the plant
+            return
         self.set_state("operational")
         self.rec.event("run_started", t_wall=time.time())
         t_start = now()
@@ -266,6 +318,8 @@ class EmulatorNode(BusNode):
                 self.record(step // per_period, self.t_sim)
                 if ok:
                     self.publish()
+            if step % per_period == 0:
+                self.check_session(t_wake)
             self.heartbeat(t_wake)
             self.stats.add(late, now() - t0)
             self.rec.maybe_flush()

@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import can
 
-from ..protocol import FrameStatus, Protocol, Receiver
+from ..protocol import SESSION_SET, FrameStatus, Protocol, Receiver
 from ..protocol.dbc_gen import NODE_STATES, RUN_MODES
 from .recorder import RunRecorder
 from .timing import CycleStats, format_timing
@@ -35,8 +35,14 @@ class BusNode:
         self.bus = bus
         self.rec = recorder
         self.proto = Protocol()
-        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=max_delta_counter)
+        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=max_delta_counter,
+                           session_names=SESSION_SET)
         self.nonce = secrets.randbits(32)
+        # session binding: (controller nonce, emulator nonce) once bound; the peer nonce the
+        # heartbeat names (claimed by the controller, bound to by the emulator)
+        self.session: tuple[int, int] | None = None
+        self.hb_peer: int | None = None
+        self.foreign: dict[int, int] = {}  # other nodes' nonces seen -> heartbeats (bounded)
         self.mode = mode
         self.state = "boot"
         self.fault_reason: str | None = None
@@ -59,6 +65,9 @@ class BusNode:
         own = {n for n in self.proto.codecs if n not in rx_names}
         self._own_ids = frozenset(self._fids[n] for n in own)
         self._drop_own = echoes_own_frames(bus)
+        self._own_hb_id = self._fids[heartbeat_name]
+        self._own_hb_decode = self.proto.codecs[heartbeat_name].decode
+        self._own_hb_nonce = self.index[heartbeat_name]["session_nonce"]
         self.own_echoes = 0
         self.arrival = 0.0  # monotonic arrival time of the last frame poll() returned
         self.rx_empty = True  # the last poll() found no frame at all (queue drained)
@@ -83,8 +92,10 @@ class BusNode:
 
     def heartbeat(self, t: float, force: bool = False) -> None:
         if force or t >= self._hb_next:
+            peer = self.hb_peer
             self.send(self._hb_name, state=STATE_CODES[self.state], mode=MODE_CODES[self.mode],
-                      session_nonce=self.nonce, hb_seq=self._hb_seq & 0xFFF)
+                      session_nonce=self.nonce, peer_valid=int(peer is not None),
+                      peer_nonce_lo=(peer or 0) & 0xFFF)
             self._hb_seq += 1
             self._hb_next = t + self._hb_period
 
@@ -94,6 +105,47 @@ class BusNode:
         codes = {v: k for k, v in EMCY_REASONS.items()}
         self.send(self._emcy_name, reason=codes.get(reason, codes.get("internal_error", 0)),
                   detail=detail & 0xFFFFFFFF, session_nonce_lo=self.nonce & 0xFFF)
+
+    # -- session binding -------------------------------------------------------------
+    def bind_session(self, nonce_controller: int, nonce_emulator: int) -> None:
+        """From now on only frames protected for this session count (both directions)."""
+        self.proto.bind(nonce_controller, nonce_emulator)
+        self.rx.bind(nonce_controller, nonce_emulator)
+        self.session = (nonce_controller, nonce_emulator)
+        self.rec.event("session_bound", controller=f"{nonce_controller:08x}",
+                       emulator=f"{nonce_emulator:08x}")
+
+    def release_session(self, why: str) -> None:
+        if self.session is not None:
+            self.rec.event("session_released", controller=f"{self.session[0]:08x}",
+                           emulator=f"{self.session[1]:08x}", why=why)
+        self.proto.unbind()
+        self.rx.unbind()
+        self.session = None
+
+    def note_foreign(self, kind: str, nonce: int, **info: Any) -> bool:
+        """Another node's session nonce (a second instance, a restarted or spoofing peer):
+        logged the first time each nonce is seen; at most 64 nonces are remembered."""
+        n = self.foreign.get(nonce)
+        if n is None:
+            if len(self.foreign) >= 64:
+                self.foreign.pop(next(iter(self.foreign)))
+            self.foreign[nonce] = 1
+            self.rec.event(kind, nonce=f"{nonce:08x}", **info)
+            return True
+        self.foreign[nonce] = n + 1
+        return False
+
+    def _check_own_heartbeat_id(self, msg: can.Message) -> None:
+        """A heartbeat with this node's own ID and another nonce: a second instance of this
+        role (or a spoofer) is on the bus; log it (the frame is not applied either way)."""
+        try:
+            err, _c, values = self._own_hb_decode(msg.data)
+        except Exception:  # noqa: BLE001
+            return
+        if not err and values[self._own_hb_nonce] != self.nonce:
+            self.note_foreign("foreign_" + self.role, values[self._own_hb_nonce],
+                              why=f"another {self.role} instance on the bus")
 
     def set_state(self, state: str, **info: Any) -> None:
         if state != self.state:
@@ -118,6 +170,8 @@ class BusNode:
         self.rx_empty = msg is None
         if msg is None:
             return None, None, t
+        if msg.arbitration_id == self._own_hb_id:
+            self._check_own_heartbeat_id(msg)
         if self._drop_own and msg.arbitration_id in self._own_ids:
             self.own_echoes += 1
             return None, None, t
@@ -201,6 +255,8 @@ class BusNode:
             "fault_reason": self.fault_reason,
             "stop_signal": self.stop_requested,
             "session_nonce": f"{self.nonce:08x}",
+            "session": None if self.session is None else [f"{n:08x}" for n in self.session],
+            "foreign_nonces": {f"{k:08x}": v for k, v in self.foreign.items()},
             "frames_sent": dict(self.sent),
             "frames_sent_total": sum(self.sent.values()),
             "send_errors": self.send_errors,
@@ -227,7 +283,8 @@ class BusDown(Exception):
 
 
 class PeerTracker:
-    """Recognizes the peer by its heartbeat session nonce; a new nonce is a restart."""
+    """The bound peer: its session nonce, last heartbeat state/mode, and when a frame of its
+    session was last seen (monotonic s)."""
 
     def __init__(self) -> None:
         self.nonce: int | None = None
@@ -236,7 +293,7 @@ class PeerTracker:
         self.last_seen = 0.0
 
     def update(self, nonce: int, state: int, mode: int, t: float) -> bool:
-        """Record a heartbeat; returns True when the peer restarted (nonce changed)."""
+        """Record a heartbeat; returns True when the nonce differs from the one recorded."""
         restarted = self.nonce is not None and nonce != self.nonce
         self.nonce, self.state, self.mode, self.last_seen = nonce, state, mode, t
         return restarted

@@ -18,6 +18,7 @@ class RuntimeOptions:
     lockstep_timeout: float = 0.5  # s to wait for the lock-step reply before FAULT
     watchdog_periods: int = 3  # control periods without fresh valid data before the safe state
     heartbeat_period: float = 0.1  # s
+    session_timeout: float = 1.0  # s without a frame of the bound session before the emulator releases it
     max_delta_counter: int = 2  # E2E: largest accepted counter gap (frames lost in between)
     emulator_step: float = 0.0  # s, real-time emulator step (0 = the control period)
     on_drive_fault: str = "fault"  # controller policy on a drive fault: fault | reenable
@@ -27,7 +28,7 @@ class RuntimeOptions:
 
 def runtime_options(cfg: Config) -> RuntimeOptions:
     opts = build(RuntimeOptions, cfg.extra.get("bus", {}), "bus")
-    for name in ("startup_timeout", "lockstep_timeout", "heartbeat_period"):
+    for name in ("startup_timeout", "lockstep_timeout", "heartbeat_period", "session_timeout"):
         if getattr(opts, name) <= 0:
             raise ConfigError(f"bus.{name}: must be > 0, got {getattr(opts, name)}")
     if opts.watchdog_periods < 1:

@@ -109,7 +109,10 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
         except Exception:  # noqa: BLE001
             pass
     print(node.timing_report(), file=sys.stderr, flush=True)
-    if node.fault_reason:
+    if node.fault_reason == "drive_owned":
+        print(f"{prog}: refused: another controller owns this drive (FAULT: drive_owned)",
+              file=sys.stderr, flush=True)
+    elif node.fault_reason:
         print(f"{prog}: FAULT: {node.fault_reason}", file=sys.stderr, flush=True)
     return status
 

@@ -283,7 +283,7 @@ def test_candump_capture_decodes_and_matches_the_counters(lockstep_run, vcan_cha
     assert dict(decoded_names) == dict(sent)
     text = r["decoded"]
     for sig in ("cycle:", "theta1:", "theta_m2:", "ia1:", "cmd_seq_echo:", "u1:", "enable1:",
-                "cmd_seq:", "session_nonce:", "hb_seq:", "state:"):
+                "cmd_seq:", "session_nonce:", "peer_nonce_lo:", "state:"):
         assert sig in text, f"signal {sig[:-1]} not in cantools' output"
     vcan_report(f"candump -L {vcan_channel}: {len(frames)} frames = frames_sent of both processes "
                 f"({', '.join(f'{k} {v}' for k, v in sorted(sent.items()))}); cantools decode of the "
