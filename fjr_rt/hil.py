@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +27,7 @@ class HilResult:
     emulator_status: int
     controller: dict = field(default_factory=dict)
     emulator: dict = field(default_factory=dict)
+    auth: bool = False
 
     @property
     def ok(self) -> bool:
@@ -52,8 +55,32 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
             duration: float | None = None, bus_args: list[str] | None = None,
             extra_args: list[str] | None = None, controller_args: list[str] | None = None,
             emulator_args: list[str] | None = None, timeout: float | None = None,
-            quiet: bool = False) -> HilResult:
-    """Start the emulator, then the controller; wait for the controller; stop the emulator."""
+            quiet: bool = False, auth: bool = False) -> HilResult:
+    """Start the emulator, then the controller; wait for the controller; stop the emulator.
+
+    ``auth``: an ephemeral key for this pair only (a 0600 file in a private temporary
+    directory, removed afterwards); every frame is authenticated (CAN FD)."""
+    keydir = tempfile.mkdtemp(prefix="fjr-key-") if auth else None
+    try:
+        auth_args: list[str] = []
+        if keydir is not None:
+            from .protocol.secoc import write_key
+
+            key = write_key(Path(keydir) / "pair.key")
+            overlay = Path(keydir) / "auth.yaml"
+            overlay.write_text("bus: " + json.dumps({"auth_key_file": str(key)}) + "\n")
+            auth_args = ["--config", str(overlay)]
+        res = _run_pair(case, mode, out, duration, bus_args, (extra_args or []) + auth_args,
+                        controller_args, emulator_args, timeout, quiet)
+        res.auth = auth
+        return res
+    finally:
+        if keydir is not None:
+            shutil.rmtree(keydir, ignore_errors=True)
+
+
+def _run_pair(case, mode, out, duration, bus_args, extra_args, controller_args, emulator_args,
+              timeout, quiet) -> HilResult:
     out = Path(out or f"runs/hil-case{case}-{mode}")
     bus_args = bus_args or default_bus_args()
     common = bus_args + ["--mode", mode, "--case", str(case)] + (extra_args or [])

@@ -16,6 +16,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", help="run directory (default runs/hil-caseN-MODE)")
     ap.add_argument("--config", action="append", default=[], help="YAML overlay for both processes")
     ap.add_argument("--gains", help="gains file for the controller")
+    ap.add_argument("--no-auth", action="store_true",
+                    help="no frame authentication (default: an ephemeral key per run, CAN FD frames)")
     ap.add_argument("--no-check", action="store_true",
                     help="lock-step: skip the comparison with the offline simulation")
     return ap
@@ -35,9 +37,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fjr-hil: config error: {exc}", file=sys.stderr)
         return 2
     res = run_hil(args.case, args.mode, args.out, args.duration, extra_args=extra,
-                  controller_args=(["--gains", args.gains] if args.gains else []))
+                  controller_args=(["--gains", args.gains] if args.gains else []),
+                  auth=not args.no_auth)
     ctl, emu = res.controller, res.emulator
-    print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}")
+    print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}, "
+          + ("authenticated (ephemeral key)" if res.auth else "not authenticated"))
     if "metrics" in ctl:
         m = ctl["metrics"]
         s = Summary(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()})

@@ -21,8 +21,10 @@ E_FRAME_TYPE = 11  # remote, error or extended-ID frame
 E_MALFORMED = 12  # data or message object of the wrong type (never from a real bus)
 E_UNBOUND = 13  # a session message while no session is bound (nothing may move the drive)
 E_FOREIGN = 14  # valid for no session or another one (a second controller, a DBC-only rogue)
+E_AUTH = 15  # authentication failed (SecOC MAC or freshness): dropped before decoding
 RX_ERROR_NAMES = {**ERROR_NAMES, E_UNKNOWN_ID: "unknown_id", E_FRAME_TYPE: "frame_type",
-                  E_MALFORMED: "malformed", E_UNBOUND: "unbound", E_FOREIGN: "foreign_session"}
+                  E_MALFORMED: "malformed", E_UNBOUND: "unbound", E_FOREIGN: "foreign_session",
+                  E_AUTH: "auth"}
 
 
 def _unbound(_data: Any) -> tuple[int, int, None]:
@@ -151,7 +153,7 @@ class Receiver:
     def __init__(self, db: cantools.database.can.Database | Protocol | None = None,
                  names: Iterable[str] | None = None,
                  max_delta_counter: int = DEFAULT_MAX_DELTA_COUNTER,
-                 session_names: Iterable[str] | None = None) -> None:
+                 session_names: Iterable[str] | None = None, auth: Any = None) -> None:
         if isinstance(db, Protocol):
             codecs = db.codecs
         else:
@@ -172,6 +174,8 @@ class Receiver:
         self._session: dict[int, Callable] = {
             codecs[n].frame_id: codecs[n].decode for n in (session_names or ()) if n in wanted}
         self.session: tuple[int, int] | None = None
+        #: a fjr_rt.protocol.secoc.Authenticator: every subscribed frame is verified first
+        self.auth = auth
         for fid in self._session:
             self._swap(fid, _unbound)
         self.counts: Counter[FrameStatus] = Counter({s: 0 for s in FrameStatus})
@@ -264,6 +268,10 @@ class Receiver:
                     return None, None, FrameStatus.IGNORED
                 return self._error(arbitration_id, E_UNKNOWN_ID)
             name, decode, checker, _ = entry
+            if self.auth is not None:
+                data = self.auth.verify(arbitration_id, data)
+                if data is None:
+                    return self._error(arbitration_id, E_AUTH)
             err, counter, values = decode(data)
             if err:
                 if err == 2 and arbitration_id in self._session and self.session is not None \
@@ -281,7 +289,8 @@ class Receiver:
     def receive_tuple(self, msg: can.Message) -> tuple[str | None, tuple | None, FrameStatus]:
         """:meth:`receive` returning the payload values as a tuple in DBC order."""
         try:
-            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame \
+                    or (msg.is_fd and self.auth is None):
                 return self._error(msg.arbitration_id, E_FRAME_TYPE)
             fid = msg.arbitration_id
             data = msg.data

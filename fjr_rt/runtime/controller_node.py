@@ -197,7 +197,7 @@ class ControllerNode(BusNode):
         start again at 0) and is rejected: note its nonce all the same (logged, not believed)."""
         if msg.arbitration_id != self._hb_id or self.session is None:
             return
-        err, _counter, values = self._hb_decode(msg.data)
+        err, _counter, values = self._hb_decode(bytes(msg.data[:8]))
         i_nonce = self._i_hb[0]
         if not err and values[i_nonce] != self.session[1]:
             self.restart_suspect = values[i_nonce]

@@ -165,7 +165,7 @@ class EmulatorNode(BusNode):
         the counter check rejects many of them: still note who sent them (logged only)."""
         if msg.arbitration_id != self._hb_ctl_id or self.session is None:
             return
-        err, _counter, values = self._hb_ctl_decode(msg.data)
+        err, _counter, values = self._hb_ctl_decode(bytes(msg.data[:8]))
         if not err and values[self._i_hb[0]] != self.session[0]:
             self._on_heartbeat(values, now())
 

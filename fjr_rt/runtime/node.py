@@ -69,16 +69,36 @@ class BusNode:
         self._own_hb_decode = self.proto.codecs[heartbeat_name].decode
         self._own_hb_nonce = self.index[heartbeat_name]["session_nonce"]
         self.own_echoes = 0
+        self.auth = None  # a secoc.Authenticator once enable_auth() was called
+        self.fd = False  # CAN FD frames (with authentication)
+        self.auth_failures_reported = 0
         self.arrival = 0.0  # monotonic arrival time of the last frame poll() returned
         self.rx_empty = True  # the last poll() found no frame at all (queue drained)
+
+    def enable_auth(self, key: bytes) -> None:
+        """Authenticate every frame sent and received with ``key`` (CAN FD framing)."""
+        from ..protocol.secoc import Authenticator
+
+        hb = {}
+        for name in self.proto.codecs:
+            if name.startswith("HEARTBEAT_"):
+                sig = [s for s in self.proto.codecs[name].signals if s.name == "session_nonce"][0]
+                hb[self._fids[name]] = sig.start
+        self.auth = Authenticator(key, hb)
+        self.rx.auth = self.auth
+        self.fd = True
 
     # -- sending -------------------------------------------------------------------
     def send(self, name: str, **values: Any) -> bool:
         """Encode and send one frame; a bus error is counted and reported, never raised."""
         order = self._order[name]
         data = self._encoders[name](*(values.get(s, 0) for s in order))
-        msg = can.Message(arbitration_id=self._fids[name], data=data, is_extended_id=False,
-                          timestamp=time.time(), channel=self.rec.channel, is_rx=False)
+        fid = self._fids[name]
+        if self.auth is not None:
+            data = self.auth.seal(fid, data)
+        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=self.fd,
+                          bitrate_switch=self.fd, timestamp=time.time(), channel=self.rec.channel,
+                          is_rx=False)
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
@@ -111,6 +131,8 @@ class BusNode:
         """From now on only frames protected for this session count (both directions)."""
         self.proto.bind(nonce_controller, nonce_emulator)
         self.rx.bind(nonce_controller, nonce_emulator)
+        if self.auth is not None:
+            self.auth.bind(nonce_controller, nonce_emulator)
         self.session = (nonce_controller, nonce_emulator)
         self.rec.event("session_bound", controller=f"{nonce_controller:08x}",
                        emulator=f"{nonce_emulator:08x}")
@@ -121,6 +143,8 @@ class BusNode:
                            emulator=f"{self.session[1]:08x}", why=why)
         self.proto.unbind()
         self.rx.unbind()
+        if self.auth is not None:
+            self.auth.unbind()
         self.session = None
 
     def note_foreign(self, kind: str, nonce: int, **info: Any) -> bool:
@@ -139,8 +163,14 @@ class BusNode:
     def _check_own_heartbeat_id(self, msg: can.Message) -> None:
         """A heartbeat with this node's own ID and another nonce: a second instance of this
         role (or a spoofer) is on the bus; log it (the frame is not applied either way)."""
+        data = msg.data
+        if self.auth is not None:  # believed only when authentic
+            data = self.auth.verify(msg.arbitration_id, data)
+            if data is None:
+                self._auth_failed(msg)
+                return
         try:
-            err, _c, values = self._own_hb_decode(msg.data)
+            err, _c, values = self._own_hb_decode(data)
         except Exception:  # noqa: BLE001
             return
         if not err and values[self._own_hb_nonce] != self.nonce:
@@ -183,9 +213,23 @@ class BusNode:
             self.arrival = t - age if 0.0 < age < 1.0 else t
         self.rec.frame(msg)
         name, values, status = self.rx.receive_tuple(msg)
+        if status is FrameStatus.ERROR and self.rx.last_error == "auth":
+            self._auth_failed(msg)
         if name is None and (status is FrameStatus.WRONG_SEQUENCE or status is FrameStatus.REPEATED):
             self.on_out_of_sequence(msg)
         return name, values, t
+
+    def _auth_failed(self, msg: can.Message) -> None:
+        """An unauthentic frame (dropped already): the first one and every burst of
+        ``window_failures`` within the window are events (never the key, never a watchdog)."""
+        a = self.auth
+        if a.failures == 1:
+            self.rec.event("auth_failure", frame_id=f"{msg.arbitration_id:#05x}", dlc=len(msg.data))
+        n = a.burst()
+        if n:
+            self.auth_failures_reported += 1
+            self.rec.event("auth_failures", count=n, window_s=a.window, total=a.failures,
+                           frame_id=f"{msg.arbitration_id:#05x}")
 
     def on_out_of_sequence(self, msg: can.Message) -> None:
         """A CRC-valid frame the counter check rejected (hook: a restarted peer's first
@@ -260,6 +304,8 @@ class BusNode:
             "frames_sent": dict(self.sent),
             "frames_sent_total": sum(self.sent.values()),
             "send_errors": self.send_errors,
+            "auth": None if self.auth is None else {"failures": self.auth.failures,
+                                                    "bursts": self.auth_failures_reported},
             "frames_received": self.rx.stats(),
             "frames_logged": self.rec.frames_written,
             "timing": self.stats.summary(),

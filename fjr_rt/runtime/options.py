@@ -24,6 +24,7 @@ class RuntimeOptions:
     on_drive_fault: str = "fault"  # controller policy on a drive fault: fault | reenable
     rt_priority: int = 50  # SCHED_FIFO priority asked for in real-time mode
     lock_memory: bool = True  # mlockall in real-time mode
+    auth_key_file: str = ""  # shared key (hex or raw, mode 0600): authenticate every frame (CAN FD); "" = off
 
 
 def runtime_options(cfg: Config) -> RuntimeOptions:
@@ -41,4 +42,11 @@ def runtime_options(cfg: Config) -> RuntimeOptions:
         raise ConfigError(f"bus.on_drive_fault: must be fault or reenable, got {opts.on_drive_fault!r}")
     if opts.bitrate <= 0:
         raise ConfigError(f"bus.bitrate: must be > 0, got {opts.bitrate}")
+    if opts.auth_key_file:
+        from ..protocol.secoc import AuthKeyError, load_key
+
+        try:
+            load_key(opts.auth_key_file)  # checked before any work starts; the key is not kept
+        except AuthKeyError as exc:
+            raise ConfigError(f"bus.auth_key_file: {exc}") from None
     return opts

@@ -71,6 +71,15 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
         if args.duration is not None and not args.duration > 0:
             raise ConfigError(f"--duration: must be > 0, got {args.duration}")
         fault_specs = list(args.fault)
+        key = None
+        if opts.auth_key_file:
+            from ..protocol.secoc import AuthKeyError, load_key
+
+            try:
+                key = load_key(opts.auth_key_file)
+            except AuthKeyError as exc:
+                raise ConfigError(f"bus.auth_key_file: {exc}") from None
+            bcfg["fd"] = True  # authenticated frames are CAN FD (16 bytes)
         bus = open_bus(bcfg)
         if fault_specs:
             from ..faults import FaultInjectingBus, parse_fault_spec
@@ -89,6 +98,11 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
     else:
         from .emulator_node import EmulatorNode as Node
     node = Node(bus, rec, cfg, opts, args.mode, args.duration)
+    if key is not None:
+        node.enable_auth(key)
+        del key
+    rec.event("auth", enabled=node.auth is not None,
+              key_file=opts.auth_key_file or None)  # the file's name, never its content
     node.install_signal_handlers()
     if args.mode == "realtime" and not args.no_rt:
         granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
