@@ -61,6 +61,11 @@ class HilBus:
             kw.update(port=self.port, fd=False)
         return kw
 
+    @property
+    def fd_kwargs(self) -> dict[str, Any]:
+        """As :attr:`kwargs`, with CAN FD (hears and sends authenticated frames too)."""
+        return {**self.kwargs, "fd": True}
+
     def open(self) -> can.BusABC:
         return can.Bus(**self.kwargs)
 
@@ -101,6 +106,14 @@ def bus_overlay(path: Path, **bus: Any) -> Path:
     """A YAML overlay with a ``bus:`` section (RuntimeOptions)."""
     path.write_text("bus: " + json.dumps(bus) + "\n")  # JSON is YAML
     return path
+
+
+def auth_overlay(path: Path) -> tuple[Path, bytes]:
+    """A 0600 key file beside ``path`` and an overlay naming it (bus.auth_key_file)."""
+    from fjr_rt.protocol.secoc import load_key, write_key
+
+    key = write_key(path.with_suffix(".key"))
+    return bus_overlay(path, auth_key_file=str(key)), load_key(key)
 
 
 # -- processes ----------------------------------------------------------------------------

@@ -30,6 +30,7 @@ class Rogue:
         self.bus = can.Bus(**bus_kwargs)
         self.proto = Protocol()
         self.sent: dict[str, int] = {}
+        self.sent_ids: dict[int, int] = {}  # frames sent per frame ID (attacks and replays)
         self.heard: list[can.Message] = []  # every frame heard (for replays)
         self._last_counter: dict[int, int] = {}
         self._stop = threading.Event()
@@ -66,10 +67,17 @@ class Rogue:
         self.sent[name] = self.sent.get(name, 0) + 1
 
     def _raw(self, fid: int, data: bytes) -> None:
+        fd = len(data) > 8
         try:
-            self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                                      is_fd=fd, bitrate_switch=fd))
         except can.CanError:
-            pass
+            return
+        self.sent_ids[fid] = self.sent_ids.get(fid, 0) + 1
+
+    def sent_to(self, names) -> int:
+        """Frames sent with the IDs of ``names``."""
+        return sum(self.sent_ids.get(self.proto.frame_id(n), 0) for n in names)
 
     def _pace(self, duration: float, period: float, body) -> int:
         n = 0
@@ -122,6 +130,10 @@ class Rogue:
                 self._send(name, counter=0 if last is None else last + 1, state=2, mode=2,
                            session_nonce=nonce, peer_valid=1, peer_nonce_lo=0)
             time.sleep(0.02)
+
+    def recorded(self) -> list[can.Message]:
+        """What the rogue heard so far (authentic frames of the pair, and its own)."""
+        return list(self.heard)
 
     def replay(self, frames: list[can.Message], ids: set[int], duration: float) -> int:
         """Send recorded authentic frames again (same IDs and bytes), paced at 1 kHz."""

@@ -8,18 +8,22 @@ import sys
 import numpy as np
 import pytest
 
-from hil_helpers import REPO, TS, Procs, bus_overlay, hil_bus, offline, procs, scaled  # noqa: F401
+from hil_helpers import (  # noqa: F401
+    REPO, TS, Procs, auth_overlay, bus_overlay, hil_bus, offline, procs, scaled,
+)
 
 DURATION = 2.0
 
 
-def _run_lockstep(procs: Procs, bus, tmp_path, case: int, duration: float):
+def _run_lockstep(procs: Procs, bus, tmp_path, case: int, duration: float, auth: bool = False):
     # a loaded machine may stall a process for longer than the default 0.5 s lock-step timeout;
     # this test is about the trajectory, not the timeout
-    cfg = bus_overlay(tmp_path / "bus.yaml", lockstep_timeout=scaled(10.0), startup_timeout=scaled(60.0))
-    emu = procs.start("emulator", bus, tmp_path / "emulator", "lockstep", case, configs=[cfg])
+    cfgs = [bus_overlay(tmp_path / "bus.yaml", lockstep_timeout=scaled(10.0), startup_timeout=scaled(60.0))]
+    if auth:
+        cfgs.append(auth_overlay(tmp_path / "auth.yaml")[0])
+    emu = procs.start("emulator", bus, tmp_path / "emulator", "lockstep", case, configs=cfgs)
     emu.wait_event("state", new="operational", timeout=60)
-    ctl = procs.start("controller", bus, tmp_path / "controller", "lockstep", case, configs=[cfg],
+    ctl = procs.start("controller", bus, tmp_path / "controller", "lockstep", case, configs=cfgs,
                       duration=duration)
     status = ctl.wait(timeout=120 + 20 * duration)
     assert status == 0, ctl.stderr()
@@ -28,9 +32,10 @@ def _run_lockstep(procs: Procs, bus, tmp_path, case: int, duration: float):
     return ctl, emu
 
 
-@pytest.mark.parametrize("case", [1, 3])
-def test_lockstep_two_processes_equal_offline_bit_for_bit(case, procs, hil_bus, tmp_path):
-    ctl, emu = _run_lockstep(procs, hil_bus, tmp_path, case, DURATION)
+@pytest.mark.parametrize("case,auth", [(1, False), (3, False), (1, True)])
+def test_lockstep_two_processes_equal_offline_bit_for_bit(case, auth, procs, hil_bus, tmp_path):
+    """With and without frame authentication (bus.auth_key_file)."""
+    ctl, emu = _run_lockstep(procs, hil_bus, tmp_path, case, DURATION, auth)
     steps = int(round(DURATION / TS))
     tr = offline(case, DURATION)
     assert len(tr.data) == steps + 1
@@ -61,6 +66,7 @@ def test_lockstep_two_processes_equal_offline_bit_for_bit(case, procs, hil_bus, 
     for d in (s, es):  # nothing rejected on a clean lock-step run
         counts = d["frames_received"]["counts"]
         assert counts["ERROR"] == counts["WRONG_SEQUENCE"] == counts["REPEATED"] == 0, counts
+        assert (d["auth"] is not None) == auth and (not auth or d["auth"]["failures"] == 0), d["auth"]
 
 
 def test_fjr_hil_end_to_end(tmp_path):
@@ -73,6 +79,7 @@ def test_fjr_hil_end_to_end(tmp_path):
                    "frames sent", "bit for bit"):
         assert needle in out, out
     assert "lock-step vs fjr-sim over 1001 cycles" in out, out
+    assert "authenticated (ephemeral key)" in out, out  # fjr-hil's default
     for role in ("controller", "emulator"):
         for f in ("frames.log", "trace.csv", "events.jsonl", "summary.json"):
             assert (tmp_path / "hil" / role / f).is_file()

@@ -7,6 +7,11 @@ its controller is stopped with SIGTERM and the rogue tries the take-over; a seco
 is used for the take-over after SIGKILL and an emulator alone for the no-controller start.
 Each test asserts that not one rogue frame was applied (emulator trace) or believed
 (controller trace), and that the pair kept running (or the second controller refused).
+
+Every attack runs twice: with session binding alone (no key: the rogue's frames carry the
+unbound CRC) and with authentication (bus.auth_key_file). Replays of recorded authentic
+frames, from this session and an earlier one, are defeated only with a key and are tried
+in that mode.
 """
 
 from __future__ import annotations
@@ -18,8 +23,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from hil_helpers import Procs, bus_overlay, hil_bus, new_bus, procs, scaled  # noqa: F401 (fixtures)
+from fjr_rt.protocol import (
+    CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
+    HEARTBEAT_EMULATOR, SYNC,
+)
+from hil_helpers import (  # noqa: F401 (fixtures)
+    Procs, auth_overlay, bus_overlay, hil_bus, new_bus, procs, scaled,
+)
 from rogue import ROGUE_THETA1, ROGUE_U, Rogue
+
+EMU_RX = (CMD, SYNC, HEARTBEAT_CONTROLLER, EMCY_CONTROLLER)
+CTL_RX = (FB_ENC1, FB_ENC2, FB_DRIVE, HEARTBEAT_EMULATOR, EMCY_EMULATOR)
+MODES = ("binding", "auth")
 
 SESSION_TIMEOUT = 1.0  # s, bus.session_timeout of the emulator (default)
 # generous watchdogs: a loaded machine must not trip them (these tests are about the rogue)
@@ -29,22 +44,43 @@ CTL_BUS = dict(watchdog_periods=1000, on_drive_fault="reenable", session_timeout
 
 @dataclass
 class Attacked:
+    auth: bool
     emu: object
     ctl: object
-    rogue_sent: dict
+    rogue: object
     second: object | None = None
     notes: dict = field(default_factory=dict)
+    recorded: list = field(default_factory=list)  # authentic frames of this session
 
 
-def _pair(procs: Procs, bus, tmp, duration: float = 30.0):
-    ecfg = bus_overlay(tmp / "emu.yaml", **EMU_BUS)
-    ccfg = bus_overlay(tmp / "ctl.yaml", startup_timeout=scaled(60.0), **CTL_BUS)
-    emu = procs.start("emulator", bus, tmp / "emulator", "realtime", 1, configs=[ecfg])
+def _configs(tmp, auth: bool):
+    ecfg = [bus_overlay(tmp / "emu.yaml", **EMU_BUS)]
+    ccfg = [bus_overlay(tmp / "ctl.yaml", startup_timeout=scaled(60.0), **CTL_BUS)]
+    if auth:
+        a = auth_overlay(tmp / "auth.yaml")[0]
+        ecfg.append(a)
+        ccfg.append(a)
+    return ecfg, ccfg
+
+
+def _pair(procs: Procs, bus, tmp, auth: bool, duration: float = 30.0):
+    ecfg, ccfg = _configs(tmp, auth)
+    emu = procs.start("emulator", bus, tmp / "emulator", "realtime", 1, configs=ecfg)
     emu.wait_event("state", new="pre_operational", timeout=60)
-    ctl = procs.start("controller", bus, tmp / "controller", "realtime", 1, configs=[ccfg],
+    ctl = procs.start("controller", bus, tmp / "controller", "realtime", 1, configs=ccfg,
                       duration=duration)
     emu.wait_event("run_started", timeout=60)
     return emu, ctl, ccfg
+
+
+def _rejected(proc, auth: bool, *reasons: str) -> int:
+    """Frames the receiver rejected as a stranger's: 'auth' with a key, else the reasons."""
+    errs = proc.summary()["frames_received"]["errors"]
+    return errs.get("auth", 0) if auth else sum(errs.get(r, 0) for r in reasons)
+
+
+def _authentic(frames) -> list:
+    return [m for m in frames if len(m.data) == 16]  # FD frames with a MAC: the pair's
 
 
 def _applied_rogue_rows(emu) -> int:
@@ -53,28 +89,27 @@ def _applied_rogue_rows(emu) -> int:
     return int(((u1 == ROGUE_U[0]) | (u2 == ROGUE_U[1])).sum())
 
 
-def _errors(proc) -> dict:
-    return proc.summary()["frames_received"]["errors"]
-
-
-@pytest.fixture(scope="module")
-def attacked_pair(tmp_path_factory):
+def _attack(tmp_path_factory, auth: bool):
     """Shared real-time pair under attack; its controller stopped by SIGTERM at the end."""
-    tmp = tmp_path_factory.mktemp("attacked")
+    tmp = tmp_path_factory.mktemp("attacked-auth" if auth else "attacked-binding")
     bus = new_bus()
     procs = Procs()
     rogue = None
     try:
-        emu, ctl, ccfg = _pair(procs, bus, tmp)
-        rogue = Rogue(bus.kwargs)
-        # a second, honest controller started by mistake on the same bus
-        second = procs.start("controller", bus, tmp / "second", "realtime", 1, configs=[ccfg],
+        emu, ctl, ccfg = _pair(procs, bus, tmp, auth)
+        rogue = Rogue(bus.fd_kwargs)
+        # a second, honest controller (same key, if any) started by mistake on the same bus
+        second = procs.start("controller", bus, tmp / "second", "realtime", 1, configs=ccfg,
                              duration=5)
         time.sleep(0.3)
         notes = {"naive_cmd": rogue.cmd_flood(0.5)}
         notes["sniffing_cmd"] = rogue.cmd_flood(0.5, sniff=True)
         notes["spoofed_fb"] = rogue.spoof_feedback(0.5)
         rogue.spoof_heartbeats(3)
+        recorded = _authentic(rogue.recorded())
+        if auth:  # replay of this session's authentic frames, every ID
+            ids = {m.arbitration_id for m in recorded}
+            notes["replay_same"] = rogue.replay(recorded, ids, 0.5)
         second.wait(timeout=60)
         time.sleep(0.2)
         assert ctl.alive(), ctl.stderr()
@@ -87,19 +122,35 @@ def attacked_pair(tmp_path_factory):
         time.sleep(0.1)
         emu.signal(signal.SIGTERM)
         assert emu.wait(30) == 0, emu.stderr()
-        yield Attacked(emu, ctl, dict(rogue.sent), second, notes)
+        rogue.close()
+        return Attacked(auth, emu, ctl, rogue, second, notes, recorded)
     finally:
         if rogue is not None:
             rogue.close()
         procs.cleanup()
 
 
+@pytest.fixture(scope="module")
+def attacked_binding(tmp_path_factory):
+    return _attack(tmp_path_factory, auth=False)
+
+
+@pytest.fixture(scope="module")
+def attacked_auth(tmp_path_factory):
+    return _attack(tmp_path_factory, auth=True)
+
+
+@pytest.fixture(params=MODES)
+def attacked_pair(request):
+    return request.getfixturevalue(f"attacked_{request.param}")
+
+
 def test_rogue_cmd_naive_and_sniffing_never_applied(attacked_pair):
     a = attacked_pair
     assert a.notes["naive_cmd"] > 100 and a.notes["sniffing_cmd"] > 100
     assert _applied_rogue_rows(a.emu) == 0
-    errs = _errors(a.emu)
-    assert errs.get("foreign_session", 0) > 0.5 * (a.notes["naive_cmd"] + a.notes["sniffing_cmd"]), errs
+    rej = _rejected(a.emu, a.auth, "foreign_session", "unbound")
+    assert rej > 0.5 * (a.notes["naive_cmd"] + a.notes["sniffing_cmd"]), a.emu.summary()["frames_received"]
     # the real controller was not starved: it ran to its stop, drive never latched meanwhile
     s = a.ctl.summary()
     assert s["stop_signal"] == "SIGTERM" and s["fault_reason"] is None
@@ -114,14 +165,20 @@ def test_spoofed_feedback_never_believed(attacked_pair):
     cols, tr = a.ctl.trace()
     assert not (tr[:, cols.index("theta1")] == ROGUE_THETA1).any()
     assert not (tr[:, cols.index("theta_m1")] == ROGUE_THETA1).any()
-    assert _errors(a.ctl).get("foreign_session", 0) > 0.5 * a.notes["spoofed_fb"]
+    assert _rejected(a.ctl, a.auth, "foreign_session") > 0.5 * a.notes["spoofed_fb"]
 
 
 def test_spoofed_heartbeats_change_nothing(attacked_pair):
     a = attacked_pair
     assert a.ctl.summary()["fault_reason"] is None
-    assert a.emu.event("foreign_controller", nonce="0d0d0d0d") is not None
-    assert a.ctl.event("foreign_emulator", nonce="0e0e0e0e") is not None
+    if a.auth:  # not even believed enough to be logged as a node: dropped, counted, an event
+        for p in (a.emu, a.ctl):
+            assert p.event("foreign_controller", nonce="0d0d0d0d") is None
+            assert p.event("foreign_emulator", nonce="0e0e0e0e") is None
+            assert p.event("auth_failures") is not None and p.summary()["auth"]["failures"] > 0
+    else:  # without a key the nonce is logged, never acted on
+        assert a.emu.event("foreign_controller", nonce="0d0d0d0d") is not None
+        assert a.ctl.event("foreign_emulator", nonce="0e0e0e0e") is not None
     assert not any(e["event"] == "drive_latched" and e.get("reason") == "peer_restarted"
                    for e in a.emu.events())
 
@@ -143,14 +200,47 @@ def test_takeover_after_sigterm_never_applied(attacked_pair):
     assert a.notes["sigterm_bound"] > 100 and a.notes["sigterm_released"] > 100
     assert _applied_rogue_rows(a.emu) == 0
     assert a.emu.event("drive_reenabled") is None
-    assert _errors(a.emu).get("unbound", 0) > 100
+    assert _rejected(a.emu, a.auth, "unbound") > 100
 
 
-def test_takeover_after_kill_never_applied(procs, hil_bus, tmp_path):
-    emu, ctl, _ = _pair(procs, hil_bus, tmp_path)
-    rogue = Rogue(hil_bus.kwargs)
+def test_every_rogue_frame_rejected_and_no_honest_one_with_a_key(attacked_auth):
+    """With a key: each frame the rogue sent (attacks and replays) to a node's receive IDs was
+    dropped as 'auth' (udp loopback may lose a few), and not one frame of the pair was."""
+    a = attacked_auth
+    for proc, names in ((a.emu, EMU_RX), (a.ctl, CTL_RX)):
+        sent = a.rogue.sent_to(names)
+        rej = _rejected(proc, True)
+        assert 0.9 * sent <= rej, (proc.role, sent, rej)
+    # the emulator heard everything the rogue sent to it (it ran to the end): exact
+    assert _rejected(a.emu, True) <= a.rogue.sent_to(EMU_RX)
+
+
+def test_replay_same_session_rejected(attacked_auth):
+    a = attacked_auth
+    assert a.notes["replay_same"] > 100
+    assert _applied_rogue_rows(a.emu) == 0
+    assert a.ctl.summary()["fault_reason"] is None
+    # refused before the counter check (the heartbeat ID also carries the second controller's
+    # authentic heartbeats, whose counters interleave: not checked here)
+    by_id = a.emu.summary()["frames_received"]["by_id"]
+    for name in (CMD, SYNC):
+        c = by_id.get(f"{a.rogue.proto.frame_id(name):#05x}", {})
+        assert c.get("REPEATED", 0) == c.get("WRONG_SEQUENCE", 0) == 0, (name, c)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_takeover_after_kill_never_applied(mode, request, procs, hil_bus, tmp_path):
+    """SIGKILL the controller: re-enable sequences before and after the session is released;
+    with a key, a replay of the earlier session's authentic frames first."""
+    auth = mode == "auth"
+    earlier = request.getfixturevalue("attacked_auth").recorded if auth else []
+    emu, ctl, _ = _pair(procs, hil_bus, tmp_path, auth)
+    rogue = Rogue(hil_bus.fd_kwargs)
     try:
         time.sleep(0.3)
+        if auth:  # an earlier session's authentic frames, every ID, into the running pair
+            n0 = rogue.replay(earlier, {m.arbitration_id for m in earlier}, 0.5)
+            assert n0 > 100 and ctl.alive()
         ctl.signal(signal.SIGKILL)
         ctl.popen.wait()
         emu.wait_event("drive_latched", timeout=10, reason="command_timeout")
@@ -166,15 +256,20 @@ def test_takeover_after_kill_never_applied(procs, hil_bus, tmp_path):
     assert min(n1, n2, n3) > 100
     assert _applied_rogue_rows(emu) == 0
     assert emu.event("drive_reenabled") is None
-    errs = _errors(emu)
-    assert errs.get("foreign_session", 0) > 100 and errs.get("unbound", 0) > 100, errs
+    errs = emu.summary()["frames_received"]["errors"]
+    if auth:
+        assert errs.get("auth", 0) >= 0.9 * rogue.sent_to(EMU_RX), errs
+        assert ctl.event("state", new="fault") is None  # the replay changed nothing before the kill
+    else:
+        assert errs.get("foreign_session", 0) > 100 and errs.get("unbound", 0) > 100, errs
 
 
-def test_no_controller_start_never_starts_the_plant(procs, hil_bus, tmp_path):
-    ecfg = bus_overlay(tmp_path / "emu.yaml", **EMU_BUS)
-    emu = procs.start("emulator", hil_bus, tmp_path / "emulator", "realtime", 1, configs=[ecfg])
+@pytest.mark.parametrize("mode", MODES)
+def test_no_controller_start_never_starts_the_plant(mode, procs, hil_bus, tmp_path):
+    ecfg, _ = _configs(tmp_path, mode == "auth")
+    emu = procs.start("emulator", hil_bus, tmp_path / "emulator", "realtime", 1, configs=ecfg)
     emu.wait_event("state", new="pre_operational", timeout=60)
-    rogue = Rogue(hil_bus.kwargs)
+    rogue = Rogue(hil_bus.fd_kwargs)
     try:
         n = rogue.reenable_sequence(0.5)
         rogue.spoof_heartbeats(3)
@@ -186,4 +281,22 @@ def test_no_controller_start_never_starts_the_plant(procs, hil_bus, tmp_path):
     assert n > 200
     assert emu.event("run_started") is None and emu.event("session_bound") is None
     assert emu.summary()["steps"] == 0
-    assert _errors(emu).get("unbound", 0) > 200
+    assert _rejected(emu, mode == "auth", "unbound") > 200
+
+
+def test_key_never_in_a_record(attacked_auth):
+    """The key (hex text or raw bytes) appears in no log, trace, event, summary or stderr."""
+    from fjr_rt.protocol.secoc import load_key
+
+    root = attacked_auth.emu.out.parent
+    key_file = root / "auth.key"
+    key = load_key(key_file)
+    needles = [key, key.hex().encode(), key.hex().upper().encode()]
+    checked = 0
+    for f in root.rglob("*"):
+        if f.is_file() and f != key_file:
+            data = f.read_bytes()
+            checked += 1
+            assert not any(n in data for n in needles), f
+    assert checked >= 12  # 3 processes x (frames, trace, events, summary) + stderr logs
+    assert attacked_auth.emu.event("auth")["key_file"] == str(key_file)
