@@ -12,6 +12,13 @@ For each real-time frame and for the full receive path, in one run:
   ``Receiver.receive_tuple`` / ``receive`` on a ``can.Message`` (+ counter
   classification, counts; fresh frames, so every one is OK and returned).
 
+* SecOC (``bus.auth_key_file``): ``Authenticator.seal`` (MAC generation, FV, 16-byte
+  frame) and ``Authenticator.verify`` (FV rebuild, MAC generation, constant-time compare)
+  per frame, their sum against the 5 us target; beside them the bare primitives:
+  pre-keyed BLAKE2s ``.copy()`` (ours), keyed BLAKE2s one-shot, ``hmac.digest`` SHA-256,
+  a pre-keyed ``hmac.new(...).copy()`` and, when the ``cryptography`` package is
+  installed, AES-CMAC.
+
 Timing: best of 5 repeats of N calls each (``timeit``), garbage collector on.
 """
 
@@ -83,7 +90,69 @@ def main(argv: list[str] | None = None) -> None:
     print()
     verdict = "meets" if worst <= 5.0 else "MISSES"
     print(f"worst compiled encode/decode: {worst:.2f} us per frame ({verdict} the 5 us target)")
+    print()
+    secoc(proto, n)
     sys.stdout.flush()
+
+
+def secoc(proto: Protocol, n: int) -> None:
+    """MAC generation + verification per frame (SecOC framing), and the primitives."""
+    import hashlib
+    import hmac
+
+    from fjr_rt.protocol.secoc import Authenticator
+
+    key = bytes(range(32))
+    print("| frame | seal (MAC gen) | verify (MAC gen + compare) | seal + verify | codec encode + decode |")
+    print("|---|---|---|---|---|")
+    worst = 0.0
+    for name, values in SAMPLES.items():
+        codec = proto.codecs[name]
+        fid = codec.frame_id
+        pdu = codec.encode(*values, 0)
+        tx, rx = Authenticator(key, {}), Authenticator(key, {})
+        tx.bind(0x11223344, 0x55667788)
+        rx.bind(0x11223344, 0x55667788)
+        seal_us = best_us(lambda: tx.seal(fid, pdu), n)
+        frames = [tx.seal(fid, pdu) for _ in range(5 * n + 10)]
+        it = iter(frames)
+        ver_us = best_us(lambda: rx.verify(fid, next(it)), n)
+        assert rx.failures == 0, "fresh authentic frames must all verify"
+        enc_dec = best_us(lambda: codec.decode(codec.encode(*values, 0)), n)
+        worst = max(worst, seal_us + ver_us)
+        print(f"| {name} | {seal_us:.2f} | {ver_us:.2f} | {seal_us + ver_us:.2f} | {enc_dec:.2f} |")
+    verdict = "meets" if worst <= 5.0 else "MISSES"
+    print(f"\nworst MAC generation + verification: {worst:.2f} us per frame ({verdict} the 5 us target)")
+    msg = bytes(30)
+    pre = hmac.new(key, digestmod=hashlib.sha256)
+    b2 = hashlib.blake2s(key=key, digest_size=5)
+    prims = {
+        "hashlib.blake2s(key=key, digest_size=5) pre-keyed, .copy().update().digest() (ours)":
+            lambda: (lambda h: (h.update(msg), h.digest()))(b2.copy()),
+        "hashlib.blake2s(msg, key=key, digest_size=5) one-shot":
+            lambda: hashlib.blake2s(msg, key=key, digest_size=5).digest(),
+        "hmac.digest(key, msg, 'sha256')": lambda: hmac.digest(key, msg, "sha256"),
+        "hmac.new(key, sha256) pre-keyed, .copy().update().digest()":
+            lambda: (lambda h: (h.update(msg), h.digest()))(pre.copy()),
+    }
+    try:
+        from cryptography.hazmat.primitives import cmac
+        from cryptography.hazmat.primitives.ciphers import algorithms
+
+        aes = algorithms.AES(key[:16])
+
+        def aes_cmac() -> bytes:
+            c = cmac.CMAC(aes)
+            c.update(msg)
+            return c.finalize()
+
+        prims["cryptography AES-128-CMAC"] = aes_cmac
+    except ImportError:
+        print("(cryptography not installed: AES-CMAC not measured)")
+    print("\n| MAC primitive over a 30-byte SecOC input | us per MAC |")
+    print("|---|---|")
+    for label, fn in prims.items():
+        print(f"| {label} | {best_us(fn, n):.2f} |")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,6 @@ layer: the key file rules, seal/verify, freshness rebuild, replays, bursts."""
 from __future__ import annotations
 
 import hashlib
-import hmac
 import os
 import struct
 
@@ -69,14 +68,14 @@ def test_config_error_names_the_file_never_the_key(tmp_path):
 
 
 # -- seal / verify -----------------------------------------------------------------------------
-def test_seal_verify_and_the_mac_is_hmac_sha256():
+def test_seal_verify_and_the_mac_is_keyed_blake2s():
     proto, tx, rx = _pair()
     fid = proto.frame_id(CMD)
     pdu = proto.encode(CMD, {"u1": 1.0, "u2": -1.0, "enable1": 1, "enable2": 1, "cmd_seq": 3})
     frame = tx.seal(fid, pdu)
     assert len(frame) == FRAME_BYTES == 16 and frame[:8] == pdu
-    ref = hmac.new(KEY, struct.pack("<4sIIH", b"fjr1", NC, NE, fid) + pdu + struct.pack("<Q", 0),
-                   hashlib.sha256).digest()[:MAC_BYTES]
+    ref = hashlib.blake2s(struct.pack("<4sIIH", b"fjr1", NC, NE, fid) + pdu + struct.pack("<Q", 0),
+                          key=KEY, digest_size=MAC_BYTES).digest()
     assert frame[11:] == ref and frame[8:11] == b"\0\0\0"
     assert rx.verify(fid, frame) == pdu
 

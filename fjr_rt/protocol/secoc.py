@@ -4,10 +4,13 @@ Framing (CAN FD, 16 data bytes): bytes 0..7 are the classic E2E-protected PDU of
 unchanged; bytes 8..10 carry the low 24 bits of the freshness value (little-endian) and
 bytes 11..15 the authenticator, the first 40 bits of
 
-    HMAC-SHA256(key, "fjr1" | nonce_controller | nonce_emulator | frame ID | PDU | FV)
+    BLAKE2s-40(key, "fjr1" | nonce_controller | nonce_emulator | frame ID | PDU | FV)
 
-(nonces 4 bytes, frame ID 2 bytes, FV 8 bytes, all little-endian). The standard library's
-:func:`hmac.digest` computes it (OpenSSL underneath); nothing here is a hand-made MAC.
+(nonces 4 bytes, frame ID 2 bytes, FV 8 bytes, all little-endian), computed as keyed
+BLAKE2s with a 40-bit output (RFC 7693's MAC mode) from the standard library's
+:mod:`hashlib`: a pre-keyed state is copied per frame. benchmarks/bench_codec.py measures
+it beside HMAC-SHA256 (:func:`hmac.digest`) and AES-CMAC (``cryptography``); keyed BLAKE2s
+was the fastest there (README, Security). Nothing here is a hand-made MAC.
 
 Freshness: a monotonic counter per sender and frame ID, starting at 0 for a new session
 (the session nonces are in the MAC, so an earlier session's frames never verify). The
@@ -27,6 +30,7 @@ caller (see :meth:`Authenticator.burst`).
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 import os
 import stat
@@ -94,8 +98,9 @@ class Authenticator:
                  window_failures: int = 10) -> None:
         if len(key) < MIN_KEY_BYTES:
             raise ValueError("key too short")
-        self._key = key
+        self._mac0 = hashlib.blake2s(key=key, digest_size=MAC_BYTES)  # pre-keyed; the key is not kept
         self._hb = dict(heartbeat_ids)
+        self._hdr: dict[int, bytes] = {}  # frame ID -> MAC input prefix (session-dependent)
         self.session = (0, 0)
         self._tx: dict[int, int] = {}
         self._rx: dict[int | tuple[int, int], int] = {}
@@ -112,6 +117,7 @@ class Authenticator:
     def bind(self, nonce_controller: int, nonce_emulator: int) -> None:
         """New session: session frames' freshness restarts at 0 on both ends."""
         self.session = (nonce_controller, nonce_emulator)
+        self._hdr.clear()
         for fid in [k for k in self._tx if k not in self._hb]:
             del self._tx[fid]
         for k in [k for k in self._rx if not isinstance(k, tuple)]:
@@ -121,9 +127,14 @@ class Authenticator:
         self.bind(0, 0)
 
     def mac(self, fid: int, pdu: bytes, fv: int) -> bytes:
-        nc, ne = (0, 0) if fid in self._hb else self.session
-        msg = _HDR.pack(_PREFIX, nc, ne, fid) + bytes(pdu) + _FV.pack(fv)
-        return hmac.digest(self._key, msg, "sha256")[:MAC_BYTES]
+        """The 40-bit authenticator of ``pdu`` with full freshness value ``fv``."""
+        hdr = self._hdr.get(fid)
+        if hdr is None:
+            nc, ne = (0, 0) if fid in self._hb else self.session
+            hdr = self._hdr[fid] = _HDR.pack(_PREFIX, nc, ne, fid & 0xFFFF)
+        h = self._mac0.copy()
+        h.update(hdr + pdu + _FV.pack(fv))
+        return h.digest()
 
     def seal(self, fid: int, pdu: bytes) -> bytes:
         """The 16-byte FD payload of ``pdu``: PDU | FV low 24 bits | MAC."""
@@ -136,7 +147,8 @@ class Authenticator:
         try:
             if len(data) != FRAME_BYTES:
                 return self._fail()
-            data = bytes(data)
+            if type(data) is not bytes:
+                data = bytes(data)
             pdu = data[:PDU_BYTES]
             lo = int.from_bytes(data[8:11], "little")
             shift = self._hb.get(fid)
