@@ -41,3 +41,16 @@ def test_table_and_cli(capsys):
     assert "54.0% (ok)" in text and "67.5% (over budget)" in text and "900 us" in text
     main(["--period", "0.002"])
     assert "27.0% (ok)" in capsys.readouterr().out
+
+
+def test_fd_frame_bits_and_the_authenticated_table():
+    from fjr_rt.protocol.busload import auth_table, fd_frame_bits, fd_frame_time
+
+    # 16 data bytes: 34 bits nominal; data phase 1+4+128 + ceil(133/4)=34 + 4 + 17 + ceil(21/4)=6
+    assert fd_frame_bits(16) == (34, 194)
+    assert fd_frame_bits(8) == (34, 1 + 4 + 64 + 18 + 4 + 17 + 6)
+    assert fd_frame_bits(64)[1] == 1 + 4 + 512 + 130 + 4 + 21 + 7
+    assert abs(fd_frame_time(16, 1e6, 5e6) - (34e-6 + 194 / 5e6)) < 1e-12
+    t = auth_table()
+    assert "| real-time | CAN FD 16 B, data 5 Mbit/s | 4 | 291.2 us | 29.1% (ok)" in t
+    assert "authenticator frame per sender | 6 | 810.0 us | 81.0% (over budget)" in t

@@ -125,3 +125,27 @@ def test_candump_capture_decodes_with_cantools_cli(tmp_path):
     assert "theta_m1: -1000.0 rad" in out
     assert "state: operational" in out  # value table
     assert "crc:" in out and "counter: 0" in out
+
+
+def test_shipped_fd_dbc_equals_generator_and_decodes_authenticated_frames():
+    """The CAN FD variant (authenticated framing): classic PDU + SecOC trailer, cantools reads it."""
+    import cantools
+
+    from fjr_rt.protocol.secoc import Authenticator
+
+    shipped = (importlib.resources.files("fjr_rt") / "data" / "fjr_fd.dbc").read_text("utf-8")
+    assert shipped == generate_dbc(fd=True), (
+        "fjr_rt/data/fjr_fd.dbc is stale: run python -m fjr_rt.protocol.dbc_gen --fd > fjr_rt/data/fjr_fd.dbc")
+    fd_db = cantools.database.load_string(shipped, database_format="dbc")
+    proto = Protocol()
+    auth = Authenticator(bytes(32), {})
+    auth.bind(1, 2)
+    for k in range(3):
+        values = {"u1": 1.5, "u2": -2.0, "enable1": 1, "enable2": 1, "cmd_seq": k}
+        pdu = proto.encode(CMD, values)
+        frame = auth.seal(proto.frame_id(CMD), pdu)
+        m = fd_db.get_message_by_name(CMD)
+        assert m.is_fd and m.length == 16
+        d = m.decode(frame)
+        assert {s: d[s] for s in values} == values and d["secoc_fv"] == k
+        assert d["secoc_mac"] == int.from_bytes(frame[11:], "little")

@@ -8,6 +8,7 @@ the offline simulation produces with :func:`plant_emulator.sensors.quantize`.
 Regenerate the shipped file with::
 
     python -m fjr_rt.protocol.dbc_gen > fjr_rt/data/fjr.dbc
+    python -m fjr_rt.protocol.dbc_gen --fd > fjr_rt/data/fjr_fd.dbc   # authenticated (CAN FD)
 
 (a test checks that the shipped file equals :func:`generate_dbc`).
 
@@ -275,9 +276,26 @@ def _check(msgs: tuple[MessageDef, ...]) -> None:
         assert m.signals[0].name == CRC_SIGNAL and m.signals[1].name == COUNTER_SIGNAL
 
 
-def generate_dbc() -> str:
-    """Return the DBC text of the protocol (deterministic)."""
-    msgs = messages()
+def fd_messages() -> tuple[MessageDef, ...]:
+    """The authenticated (CAN FD, 16-byte) variant: each frame is the classic 8-byte PDU
+    followed by the SecOC trailer (:mod:`fjr_rt.protocol.secoc`)."""
+    out = []
+    for m in messages():
+        trailer = (
+            SignalDef("secoc_fv", 64, 24, comment="Low 24 bits of the sender's freshness value "
+                      "(the receiver rebuilds the full value)."),
+            SignalDef("secoc_mac", 88, 40, comment="Authenticator: keyed BLAKE2s-40 over the session "
+                      "nonces, frame ID, bytes 0..7 and the full freshness value."),
+        )
+        out.append(MessageDef(m.name, m.frame_id, m.sender, m.receivers, m.signals + trailer,
+                              m.comment, m.cycle_time_ms, 16, m.data_id))
+    return tuple(out)
+
+
+def generate_dbc(fd: bool = False) -> str:
+    """Return the DBC text of the protocol (deterministic); ``fd``: the authenticated
+    CAN FD variant (``fjr_rt/data/fjr_fd.dbc``)."""
+    msgs = fd_messages() if fd else messages()
     _check(msgs)
     nodes = (NODE_CONTROLLER, NODE_EMULATOR)
     out: list[str] = [
@@ -320,13 +338,17 @@ def generate_dbc() -> str:
         'BA_DEF_ BU_  "NodeID" INT 0 127;',
         'BA_DEF_ BO_  "DataID" INT 0 65535;',
         'BA_DEF_ BO_  "GenMsgCycleTime" INT 0 65535;',
+        *(['BA_DEF_ BO_  "VFrameFormat" ENUM  "StandardCAN","ExtendedCAN","reserved","reserved",'
+           '"reserved","reserved","reserved","reserved","reserved","reserved","reserved",'
+           '"reserved","reserved","reserved","StandardCAN_FD","ExtendedCAN_FD";'] if fd else []),
         'BA_DEF_DEF_  "BusType" "CAN";',
         'BA_DEF_DEF_  "DBName" "";',
         'BA_DEF_DEF_  "ProtocolVersion" 0;',
         'BA_DEF_DEF_  "NodeID" 0;',
         'BA_DEF_DEF_  "DataID" 0;',
         'BA_DEF_DEF_  "GenMsgCycleTime" 0;',
-        'BA_ "BusType" "CAN";',
+        *(['BA_DEF_DEF_  "VFrameFormat" "StandardCAN";'] if fd else []),
+        'BA_ "BusType" "CAN FD";' if fd else 'BA_ "BusType" "CAN";',
         'BA_ "DBName" "fjr";',
         f'BA_ "ProtocolVersion" {PROTOCOL_VERSION};',
     ]
@@ -335,6 +357,8 @@ def generate_dbc() -> str:
     for m in msgs:
         out.append(f'BA_ "DataID" BO_ {m.frame_id} {m.data_id};')
         out.append(f'BA_ "GenMsgCycleTime" BO_ {m.frame_id} {m.cycle_time_ms};')
+        if fd:
+            out.append(f'BA_ "VFrameFormat" BO_ {m.frame_id} 14;')
     for m in msgs:
         for s in m.signals:
             if s.choices:
@@ -344,8 +368,10 @@ def generate_dbc() -> str:
     return "\n".join(out)
 
 
-def main() -> None:
-    sys.stdout.write(generate_dbc())
+def main(argv: list[str] | None = None) -> None:
+    """``python -m fjr_rt.protocol.dbc_gen [--fd]``: print the DBC (``--fd``: the CAN FD variant)."""
+    args = sys.argv[1:] if argv is None else argv
+    sys.stdout.write(generate_dbc(fd="--fd" in args))
 
 
 if __name__ == "__main__":
