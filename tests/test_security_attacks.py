@@ -39,7 +39,7 @@ MODES = ("binding", "auth")
 SESSION_TIMEOUT = 1.0  # s, bus.session_timeout of the emulator (default)
 # generous watchdogs: a loaded machine must not trip them (these tests are about the rogue)
 EMU_BUS = dict(watchdog_periods=50, session_timeout=SESSION_TIMEOUT)
-CTL_BUS = dict(watchdog_periods=1000, on_drive_fault="reenable", session_timeout=SESSION_TIMEOUT)
+CTL_BUS = dict(watchdog_periods=5000, on_drive_fault="reenable", session_timeout=SESSION_TIMEOUT)
 
 
 @dataclass
