@@ -28,7 +28,7 @@ from fjr_rt.protocol import (
     HEARTBEAT_EMULATOR, SYNC,
 )
 from hil_helpers import (  # noqa: F401 (fixtures)
-    Procs, auth_overlay, bus_overlay, hil_bus, new_bus, procs, scaled,
+    Procs, auth_overlay, bus_overlay, fd_kwargs, hil_bus, new_bus, procs, scaled,
 )
 from rogue import ROGUE_THETA1, ROGUE_U, Rogue
 
@@ -97,7 +97,7 @@ def _attack(tmp_path_factory, auth: bool):
     rogue = None
     try:
         emu, ctl, ccfg = _pair(procs, bus, tmp, auth)
-        rogue = Rogue(bus.fd_kwargs)
+        rogue = Rogue(fd_kwargs(bus))
         # a second, honest controller (same key, if any) started by mistake on the same bus
         second = procs.start("controller", bus, tmp / "second", "realtime", 1, configs=ccfg,
                              duration=5)
@@ -235,7 +235,7 @@ def test_takeover_after_kill_never_applied(mode, request, procs, hil_bus, tmp_pa
     auth = mode == "auth"
     earlier = request.getfixturevalue("attacked_auth").recorded if auth else []
     emu, ctl, _ = _pair(procs, hil_bus, tmp_path, auth)
-    rogue = Rogue(hil_bus.fd_kwargs)
+    rogue = Rogue(fd_kwargs(hil_bus))
     try:
         time.sleep(0.3)
         if auth:  # an earlier session's authentic frames, every ID, into the running pair
@@ -269,7 +269,7 @@ def test_no_controller_start_never_starts_the_plant(mode, procs, hil_bus, tmp_pa
     ecfg, _ = _configs(tmp_path, mode == "auth")
     emu = procs.start("emulator", hil_bus, tmp_path / "emulator", "realtime", 1, configs=ecfg)
     emu.wait_event("state", new="pre_operational", timeout=60)
-    rogue = Rogue(hil_bus.fd_kwargs)
+    rogue = Rogue(fd_kwargs(hil_bus))
     try:
         n = rogue.reenable_sequence(0.5)
         rogue.spoof_heartbeats(3)

@@ -1,4 +1,4 @@
-"""fjr-emulator's node: the plant of SYSTEM.md §1 with its drives and sensors, on the bus.
+"""fjr-emulator's node: the plant of docs/model.md §1 with its drives and sensors, on the bus.
 
 The plant is :func:`plant_emulator.dynamics.rk4_period` and the sensors are
 :func:`plant_emulator.sensors.measure`: the very functions of the offline simulation.
@@ -25,6 +25,7 @@ after its arrival (zero-order hold), and publishes feedback every control period
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -36,15 +37,12 @@ from plant_emulator.sensors import measure, quantization_table
 from ..config import Config
 from ..protocol import (
     CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR, SYNC,
+    HEARTBEAT_EMULATOR, NO_SEQ, SEQ_MOD, SYNC,
 )
 from .node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
 from .options import RuntimeOptions
 from .recorder import RunRecorder
 from .timing import Deadlines, now
-
-SEQ_MOD = 1 << 14
-NO_SEQ = SEQ_MOD - 1
 
 TRACE_COLUMNS = ("step", "t", "wall") + STATE_NAMES + ("u1", "u2", "enabled", "latched", "cmd_seq")
 
@@ -149,6 +147,8 @@ class EmulatorNode(BusNode):
                 self.peer.update(nonce, values[i_state], values[i_mode], t)
                 self.disable_seen = False  # a re-enable must come wholly from this session
                 self.rx.reset()
+                print(f"fjr-emulator: controller {nonce:08x} joined (session bound)",
+                      file=sys.stderr, flush=True)
                 self.bind_session(nonce, self.nonce)
                 self.hb_peer = nonce
                 self.heartbeat(now(), force=True)  # confirm at once
@@ -212,6 +212,7 @@ class EmulatorNode(BusNode):
             self.latch("envelope_exceeded")
             self.set_state("fault", reason="envelope_exceeded")
             self.fault_reason = "envelope_exceeded"
+            self.fault_why = f"plant state outside plant.envelope at t = {t0 + h:.4g} s"
             return False
         return True
 
@@ -303,21 +304,14 @@ class EmulatorNode(BusNode):
         step = 0
         while not self.stop_requested and self.state != "fault":
             self.pump(grid.deadline)
+            if self.stop_requested:
+                break
             t_wake = now()
             if end is not None and t_wake > end:
                 break
             late = t_wake - grid.deadline
             t0 = now()
-            if not self.latched and t_wake - self.cmd_time >= watchdog:
-                self.latch("command_timeout", step)
-            self._choose_voltage()
-            ok = self.integrate(self.t_sim, h, substeps)
-            step += 1
-            self.t_sim = step * h
-            if step % per_period == 0:
-                self.record(step // per_period, self.t_sim)
-                if ok:
-                    self.publish()
+            step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True)
             if step % per_period == 0:
                 self.check_session(t_wake)
             self.heartbeat(t_wake)
@@ -330,15 +324,27 @@ class EmulatorNode(BusNode):
                 for _ in range(skipped):
                     # the watchdog holds for the missed steps too, at their nominal wall time
                     # (else a stall right after a command would keep applying it)
-                    if not self.latched and t_start + step * h - self.cmd_time >= watchdog:
-                        self.latch("command_timeout", step)
-                    self._choose_voltage()
-                    if not self.integrate(self.t_sim, h, substeps):
+                    step, ok = self._realtime_step(step, h, substeps, per_period, t_start + step * h,
+                                                   watchdog, publish=False)
+                    if not ok:
                         break
-                    step += 1
-                    self.t_sim = step * h
-                    if step % per_period == 0:
-                        self.record(step // per_period, self.t_sim)
+
+    def _realtime_step(self, step: int, h: float, substeps: int, per_period: int, t_wall: float,
+                       watchdog: float, publish: bool) -> tuple[int, bool]:
+        """One real-time plant step of h s: the command watchdog at wall time ``t_wall``, the
+        voltage, the integration; at each control period a trace row (and the feedback, if
+        ``publish`` and the plant is inside its envelope). Returns (steps done, inside envelope)."""
+        if not self.latched and t_wall - self.cmd_time >= watchdog:
+            self.latch("command_timeout", step)
+        self._choose_voltage()
+        ok = self.integrate(self.t_sim, h, substeps)
+        step += 1
+        self.t_sim = step * h
+        if step % per_period == 0:
+            self.record(step // per_period, self.t_sim)
+            if ok and publish:
+                self.publish()
+        return step, ok
 
     # -- run -----------------------------------------------------------------------
     def run(self) -> int:
@@ -353,6 +359,7 @@ class EmulatorNode(BusNode):
                 self._run_realtime()
         except BusDown as exc:
             self.fault_reason = "bus_error"
+            self.fault_why = str(exc)
             self.set_state("fault", reason="bus_error", why=str(exc))
             self.u_applied[:] = 0.0
         return self.finish()
@@ -362,6 +369,7 @@ class EmulatorNode(BusNode):
         if self.state != "fault":
             self.set_state("stopping", signal=self.stop_requested)
             self.heartbeat(now(), force=True)
+            self.set_state("stopped")  # the last state on the bus was stopping; the run is over
         summary = self.base_summary()
         summary.update({"steps": self.steps_done, "t_sim": self.t_sim, "commands": self.commands,
                         "latches": self.latches, "latched": self.latched,
