@@ -35,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", help="run directory (default runs/hil-caseN-MODE)")
     ap.add_argument("--config", action="append", default=[], help="YAML overlay for both processes")
     ap.add_argument("--gains", help="gains file for the controller")
+    ap.add_argument("--no-auth", action="store_true",
+                    help="no frame authentication (default: an ephemeral key per run, CAN FD frames)")
     ap.add_argument("--no-check", action="store_true",
                     help="lock-step: skip the comparison with the offline simulation")
     return ap
@@ -67,9 +69,11 @@ def _run(args, cfg, extra, out) -> int:
 
     _interrupt_on_sigterm()
     res = run_hil(args.case, args.mode, out, args.duration, extra_args=extra + ["--quiet"],
-                  controller_args=(["--gains", args.gains] if args.gains else []))
+                  controller_args=(["--gains", args.gains] if args.gains else []),
+                  auth=not args.no_auth)
     ctl, emu = res.controller, res.emulator
-    print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}")
+    print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}, "
+          + ("authenticated (ephemeral key)" if res.auth else "not authenticated"))
     if "metrics" in ctl:
         m = ctl["metrics"]
         s = Summary(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()})

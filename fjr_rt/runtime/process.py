@@ -92,6 +92,15 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
             ns.channel = opts.channel
         bcfg = bus_config(ns)
         fault_specs = list(args.fault)
+        key = None
+        if opts.auth_key_file:
+            from ..protocol.secoc import AuthKeyError, load_key
+
+            try:
+                key = load_key(opts.auth_key_file)
+            except AuthKeyError as exc:
+                raise ConfigError(f"bus.auth_key_file: {exc}") from None
+            bcfg["fd"] = True  # authenticated frames are CAN FD (16 bytes)
         if fault_specs:
             from ..faults import parse_fault_spec
 
@@ -119,6 +128,11 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
         else:
             from .emulator_node import EmulatorNode as Node
         node = Node(bus, rec, cfg, opts, args.mode, args.duration)
+        if key is not None:
+            node.enable_auth(key)
+            del key
+        rec.event("auth", enabled=node.auth is not None,
+                  key_file=opts.auth_key_file or None)  # the file's name, never its content
         node.install_signal_handlers()
         if args.mode == "realtime" and not args.no_rt:
             granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
@@ -145,7 +159,10 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
             pass
     if not args.quiet:
         print(node.timing_report(), file=sys.stderr, flush=True)
-    if node.fault_reason:
+    if node.fault_reason == "drive_owned":
+        print(f"{prog}: refused: another controller owns this drive (FAULT: drive_owned)",
+              file=sys.stderr, flush=True)
+    elif node.fault_reason:
         why = getattr(node, "fault_why", None)
         hint = FAULT_HINTS.get(node.fault_reason)
         print(f"{prog}: FAULT: {node.fault_reason}" + (f" ({why})" if why else "")
