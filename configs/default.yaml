@@ -74,8 +74,10 @@ bus:                       # fjr-controller and fjr-emulator (fjr_rt/runtime/opt
   lockstep_timeout: 0.5    # s to wait for the lock-step reply before FAULT; range (0, 60]
   watchdog_periods: 3      # control periods without fresh valid data before the safe state; range [1, 1e5]
   heartbeat_period: 0.1    # s; range [1e-3, 10]
+  session_timeout: 1.0     # s without a frame of the bound session before the emulator releases it; range (0, 3600]
   max_delta_counter: 2     # E2E: largest accepted counter gap; range [1, 14]
   emulator_step: 0.0       # s, real-time emulator step (0 = the control period, else >= ts/1000); range [0, 1]
   on_drive_fault: fault    # fault | reenable
   rt_priority: 50          # SCHED_FIFO priority in real-time mode; range [1, 99]
   lock_memory: true        # mlockall in real-time mode
+  auth_key_file: ""        # shared key file (mode 0600, not group/other-readable): authenticate every frame (CAN FD); "" = off

@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import can
 
-from ..protocol import FrameStatus, Protocol, Receiver
+from ..protocol import SESSION_SET, FrameStatus, Protocol, Receiver
 from ..protocol.dbc_gen import NODE_STATES, RUN_MODES
 from .recorder import RunRecorder
 from .timing import CycleStats, format_timing
@@ -38,8 +38,14 @@ class BusNode:
         self.bus = bus
         self.rec = recorder
         self.proto = Protocol()
-        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=max_delta_counter)
+        self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=max_delta_counter,
+                           session_names=SESSION_SET)
         self.nonce = secrets.randbits(32)
+        # session binding: (controller nonce, emulator nonce) once bound; the peer nonce the
+        # heartbeat names (claimed by the controller, bound to by the emulator)
+        self.session: tuple[int, int] | None = None
+        self.hb_peer: int | None = None
+        self.foreign: dict[int, int] = {}  # other nodes' nonces seen -> heartbeats (bounded)
         self.mode = mode
         self.state = "boot"
         self.fault_reason: str | None = None
@@ -63,17 +69,40 @@ class BusNode:
         own = {n for n in self.proto.codecs if n not in rx_names}
         self._own_ids = frozenset(self._fids[n] for n in own)
         self._drop_own = echoes_own_frames(bus)
+        self._own_hb_id = self._fids[heartbeat_name]
+        self._own_hb_decode = self.proto.codecs[heartbeat_name].decode
+        self._own_hb_nonce = self.index[heartbeat_name]["session_nonce"]
         self.own_echoes = 0
+        self.auth = None  # a secoc.Authenticator once enable_auth() was called
+        self.fd = False  # CAN FD frames (with authentication)
+        self.auth_failures_reported = 0
         self.arrival = 0.0  # monotonic arrival time of the last frame poll() returned
         self.rx_empty = True  # the last poll() found no frame at all (queue drained)
+
+    def enable_auth(self, key: bytes) -> None:
+        """Authenticate every frame sent and received with ``key`` (CAN FD framing)."""
+        from ..protocol.secoc import Authenticator
+
+        hb = {}
+        for name in self.proto.codecs:
+            if name.startswith("HEARTBEAT_"):
+                sig = [s for s in self.proto.codecs[name].signals if s.name == "session_nonce"][0]
+                hb[self._fids[name]] = sig.start
+        self.auth = Authenticator(key, hb)
+        self.rx.auth = self.auth
+        self.fd = True
 
     # -- sending -------------------------------------------------------------------
     def send(self, name: str, **values: Any) -> bool:
         """Encode and send one frame; a bus error is counted and reported, never raised."""
         order = self._order[name]
         data = self._encoders[name](*(values.get(s, 0) for s in order))
-        msg = can.Message(arbitration_id=self._fids[name], data=data, is_extended_id=False,
-                          timestamp=time.time(), channel=self.rec.channel, is_rx=False)
+        fid = self._fids[name]
+        if self.auth is not None:
+            data = self.auth.seal(fid, data)
+        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=self.fd,
+                          bitrate_switch=self.fd, timestamp=time.time(), channel=self.rec.channel,
+                          is_rx=False)
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
@@ -87,8 +116,10 @@ class BusNode:
 
     def heartbeat(self, t: float, force: bool = False) -> None:
         if force or t >= self._hb_next:
+            peer = self.hb_peer
             self.send(self._hb_name, state=STATE_CODES[self.state], mode=MODE_CODES[self.mode],
-                      session_nonce=self.nonce, hb_seq=self._hb_seq & 0xFFF)
+                      session_nonce=self.nonce, peer_valid=int(peer is not None),
+                      peer_nonce_lo=(peer or 0) & 0xFFF)
             self._hb_seq += 1
             self._hb_next = t + self._hb_period
 
@@ -98,6 +129,57 @@ class BusNode:
         codes = {v: k for k, v in EMCY_REASONS.items()}
         self.send(self._emcy_name, reason=codes.get(reason, codes.get("internal_error", 0)),
                   detail=detail & 0xFFFFFFFF, session_nonce_lo=self.nonce & 0xFFF)
+
+    # -- session binding -------------------------------------------------------------
+    def bind_session(self, nonce_controller: int, nonce_emulator: int) -> None:
+        """From now on only frames protected for this session count (both directions)."""
+        self.proto.bind(nonce_controller, nonce_emulator)
+        self.rx.bind(nonce_controller, nonce_emulator)
+        if self.auth is not None:
+            self.auth.bind(nonce_controller, nonce_emulator)
+        self.session = (nonce_controller, nonce_emulator)
+        self.rec.event("session_bound", controller=f"{nonce_controller:08x}",
+                       emulator=f"{nonce_emulator:08x}")
+
+    def release_session(self, why: str) -> None:
+        if self.session is not None:
+            self.rec.event("session_released", controller=f"{self.session[0]:08x}",
+                           emulator=f"{self.session[1]:08x}", why=why)
+        self.proto.unbind()
+        self.rx.unbind()
+        if self.auth is not None:
+            self.auth.unbind()
+        self.session = None
+
+    def note_foreign(self, kind: str, nonce: int, **info: Any) -> bool:
+        """Another node's session nonce (a second instance, a restarted or spoofing peer):
+        logged the first time each nonce is seen; at most 64 nonces are remembered."""
+        n = self.foreign.get(nonce)
+        if n is None:
+            if len(self.foreign) >= 64:
+                self.foreign.pop(next(iter(self.foreign)))
+            self.foreign[nonce] = 1
+            self.rec.event(kind, nonce=f"{nonce:08x}", **info)
+            return True
+        self.foreign[nonce] = n + 1
+        return False
+
+    def _check_own_heartbeat_id(self, msg: can.Message) -> None:
+        """A heartbeat with this node's own ID and another nonce: a second instance of this
+        role (or a spoofer) is on the bus; log it (the frame is not applied either way)."""
+        data = msg.data
+        if self.auth is not None:  # believed only when authentic
+            data = self.auth.verify(msg.arbitration_id, data)
+            if data is None:
+                self._auth_failed(msg)
+                return
+        try:
+            err, _c, values = self._own_hb_decode(data)
+        except Exception:  # noqa: BLE001
+            return
+        if not err and values[self._own_hb_nonce] != self.nonce:
+            self.note_foreign("foreign_" + self.role, values[self._own_hb_nonce],
+                              why=f"another {self.role} instance on the bus")
 
     def set_state(self, state: str, **info: Any) -> None:
         if state != self.state:
@@ -122,6 +204,8 @@ class BusNode:
         self.rx_empty = msg is None
         if msg is None:
             return None, None, t
+        if msg.arbitration_id == self._own_hb_id:
+            self._check_own_heartbeat_id(msg)
         if self._drop_own and msg.arbitration_id in self._own_ids:
             self.own_echoes += 1
             return None, None, t
@@ -133,9 +217,23 @@ class BusNode:
             self.arrival = t - age if 0.0 < age < 1.0 else t
         self.rec.frame(msg)
         name, values, status = self.rx.receive_tuple(msg)
+        if status is FrameStatus.ERROR and self.rx.last_error == "auth":
+            self._auth_failed(msg)
         if name is None and (status is FrameStatus.WRONG_SEQUENCE or status is FrameStatus.REPEATED):
             self.on_out_of_sequence(msg)
         return name, values, t
+
+    def _auth_failed(self, msg: can.Message) -> None:
+        """An unauthentic frame (dropped already): the first one and every burst of
+        ``window_failures`` within the window are events (never the key, never a watchdog)."""
+        a = self.auth
+        if a.failures == 1:
+            self.rec.event("auth_failure", frame_id=f"{msg.arbitration_id:#05x}", dlc=len(msg.data))
+        n = a.burst()
+        if n:
+            self.auth_failures_reported += 1
+            self.rec.event("auth_failures", count=n, window_s=a.window, total=a.failures,
+                           frame_id=f"{msg.arbitration_id:#05x}")
 
     def on_out_of_sequence(self, msg: can.Message) -> None:
         """A CRC-valid frame the counter check rejected (hook: a restarted peer's first
@@ -206,9 +304,13 @@ class BusNode:
             "fault_reason": self.fault_reason,
             "stop_signal": self.stop_requested,
             "session_nonce": f"{self.nonce:08x}",
+            "session": None if self.session is None else [f"{n:08x}" for n in self.session],
+            "foreign_nonces": {f"{k:08x}": v for k, v in self.foreign.items()},
             "frames_sent": dict(self.sent),
             "frames_sent_total": sum(self.sent.values()),
             "send_errors": self.send_errors,
+            "auth": None if self.auth is None else {"failures": self.auth.failures,
+                                                    "bursts": self.auth_failures_reported},
             "frames_received": self.rx.stats(),
             "frames_logged": self.rec.frames_written,
             "timing": self.stats.summary(),
@@ -238,7 +340,8 @@ class BusDown(Exception):
 
 
 class PeerTracker:
-    """Recognizes the peer by its heartbeat session nonce; a new nonce is a restart."""
+    """The bound peer: its session nonce, last heartbeat state/mode, and when a frame of its
+    session was last seen (monotonic s)."""
 
     def __init__(self) -> None:
         self.nonce: int | None = None
@@ -247,7 +350,7 @@ class PeerTracker:
         self.last_seen = 0.0
 
     def update(self, nonce: int, state: int, mode: int, t: float) -> bool:
-        """Record a heartbeat; returns True when the peer restarted (nonce changed)."""
+        """Record a heartbeat; returns True when the nonce differs from the one recorded."""
         restarted = self.nonce is not None and nonce != self.nonce
         self.nonce, self.state, self.mode, self.last_seen = nonce, state, mode, t
         return restarted
