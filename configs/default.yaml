@@ -38,10 +38,16 @@ controller:
   r_nominal: 1.26
   l_nominal: 0.001
   fbl_alpha: 50.0
+  gear_nominal: 0.01
+  leakage: 0.0
+  theta_box: 0.0
+  slew_rate: 0.0
+  anti_windup: true
 simulation:
   duration: 20.0
   substeps: 2
   quantize: true
+  command_delay: 0
   reference:
     amplitude: [1.0, 1.0]
     half_period: 20.0

@@ -37,7 +37,7 @@ from plant_emulator.params import (
 
 from .config import Config, ConfigError
 from .controller import (
-    C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KD, C_KI, C_KP, C_L_NOM, C_R_NOM, C_SIGMA,
+    C_FBL_ALPHA, C_GAMMA1, C_LEAK, C_SLEW, C_THETA_BOX, C_INNER_KD, C_INNER_KP, C_KD, C_KI, C_KP, C_L_NOM, C_R_NOM, C_SIGMA,
 )
 from .sim import (
     DIVERGED_COST, N_STATS, N_TRACE, ST_MAX_E1, ST_MAX_E2, ST_MEAN_DU, ST_MEAN_U2, ST_SAT,
@@ -56,6 +56,9 @@ PARAMETERS: dict[str, tuple[int, tuple[str, ...]]] = {
     "r_nominal": (C_R_NOM, ("r_nominal",)),
     "l_nominal": (C_L_NOM, ("l_nominal",)),
     "fbl_alpha": (C_FBL_ALPHA, ("fbl_alpha",)),
+    "leakage": (C_LEAK, ("leakage",)),
+    "theta_box": (C_THETA_BOX, ("theta_box",)),
+    "slew_rate": (C_SLEW, ("slew_rate",)),
 }
 
 COSTS = ("cf", "effort")

@@ -33,7 +33,7 @@ from .config import CONFIG_DIR, Config, ConfigError, deep_merge, load_config, re
 
 REPO = CONFIG_DIR.parent
 DEFAULT_CONFIG = CONFIG_DIR / "compare.yaml"
-CONTROLLER_KINDS = ("afc", "cascade_pd", "fbl")
+CONTROLLER_KINDS = ("afc", "cascade_pd", "fbl", "afc_ff")
 
 
 # ---- settings -------------------------------------------------------------------------
@@ -366,7 +366,8 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
 
 
 def _param_names(kind: str) -> tuple[str, ...]:
-    extra = {"afc": ("gamma1",), "cascade_pd": ("inner_kp", "inner_kd"), "fbl": ("fbl_alpha",)}[kind]
+    extra = {"afc": ("gamma1",), "cascade_pd": ("inner_kp", "inner_kd"), "fbl": ("fbl_alpha",),
+             "afc_ff": ("gamma1", "leakage", "theta_box", "slew_rate")}[kind]
     return ("kp", "kd", "ki") + extra
 
 

@@ -47,7 +47,7 @@ class Gains:
 class ControllerConfig:
     """Controller of SYSTEM.md §3 and the comparison controllers (kind)."""
 
-    kind: str = "afc"  # afc | cascade_pd | fbl
+    kind: str = "afc"  # afc | cascade_pd | fbl | afc_ff
     ts: float = 0.001  # control period, s
     gains: Gains = field(default_factory=Gains)
     gamma1: float = 200.0  # adaptation gain
@@ -61,6 +61,11 @@ class ControllerConfig:
     r_nominal: float = 1.26  # fbl: nominal armature resistance, ohm
     l_nominal: float = 0.001  # fbl: nominal inductance, H
     fbl_alpha: float = 50.0  # fbl: alpha of law (12), 1/s
+    gear_nominal: float = 0.01  # afc_ff: nominal gear ratio r of the reference feed-forward
+    leakage: float = 0.0  # afc_ff: sigma-modification of the adaptation, 1/s (0 = none)
+    theta_box: float = 0.0  # afc_ff: projection of every Theta entry onto [-box, box], V (0 = none)
+    slew_rate: float = 0.0  # afc_ff: voltage slew-rate limit, V/s (0 = none)
+    anti_windup: bool = True  # afc_ff: freeze the integrator while the command is saturated
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,7 @@ class SimulationConfig:
     duration: float = 20.0  # s
     substeps: int = 2  # RK4 steps per control period
     quantize: bool = True  # sensor and command quantization (plant_emulator.sensors)
+    command_delay: int = 0  # extra control periods before a command applies (0 or 1)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
 
 
@@ -106,8 +112,12 @@ POSITIVE = {
 NONNEGATIVE = {(MotorParams, "B"), (VoltagePulse, "delay"), (VoltagePulse, "width"),
                (ControllerConfig, "derivative_cutoff_hz"), (ControllerConfig, "inner_derivative_cutoff_hz"),
                (Gains, "kp"), (Gains, "kd"), (Gains, "ki"), (ControllerConfig, "l_nominal"),
-               (ControllerConfig, "r_nominal"), (ControllerConfig, "fbl_alpha")}
-CHOICES = {(ControllerConfig, "kind"): ("afc", "cascade_pd", "fbl")}
+               (ControllerConfig, "r_nominal"), (ControllerConfig, "fbl_alpha"),
+               (ControllerConfig, "leakage"), (ControllerConfig, "theta_box"),
+               (ControllerConfig, "slew_rate")}
+POSITIVE |= {(ControllerConfig, "gear_nominal")}
+CHOICES = {(ControllerConfig, "kind"): ("afc", "cascade_pd", "fbl", "afc_ff"),
+           (SimulationConfig, "command_delay"): (0, 1)}
 
 
 # ---- YAML ----------------------------------------------------------------------------
@@ -276,7 +286,7 @@ def _check_value(cls: type, key: str, value: Any, path: str) -> None:
             if v < 0:
                 _fail(path, f"must be >= 0, got {value}")
     if (cls, key) in CHOICES and value not in CHOICES[(cls, key)]:
-        _fail(path, f"must be one of {', '.join(CHOICES[(cls, key)])}, got {value!r}")
+        _fail(path, f"must be one of {', '.join(map(str, CHOICES[(cls, key)]))}, got {value!r}")
     if cls is PlantParams and key == "scale":
         for name, factor in value.items():
             if name not in MOTOR_PARAMETERS + LINK_PARAMETERS:

@@ -13,6 +13,18 @@ Adaptive fuzzy controller ("afc"), per joint, decentralized:
     u = sat(Theta . xi(e, de) + Kb_nom e, +-u_max)
     Theta_{k+1} = Theta_k + Ts gamma1 e_k xi_k / Kb_nom      (forward Euler)
 At the first step there is no previous sample: the differences are taken as zero.
+
+Adaptive fuzzy controller with reference feed-forward ("afc_ff", ours, beyond the paper):
+the same fuzzy inner loop, with
+    I_k = I_{k-1} + Ts E_k, frozen while the previous command was saturated and E pushes
+          further into that limit (conditional integration, anti-windup)
+    theta_md = (theta_d + kp E + kd dE + ki I) / r_nom       (link-unit gains, rotor radians)
+    Theta_{k+1} = P_box(Theta_k + Ts (gamma1 e_k xi_k / Kb_nom - leak Theta_k))
+where leak (1/s) is the sigma-modification and P_box clips every entry to [-box, box] V
+(box = 0: no projection). An optional slew-rate limit bounds |u_k - u_{k-1}| <= slew Ts.
+
+Every kind: with ``C_DELAY`` = 1 the command computed at period k is sent at k + 1 (one
+extra period of transport latency, what the real-time loop adds; the robust cost uses it).
 """
 
 from __future__ import annotations
@@ -28,20 +40,29 @@ from .fuzzy import N_RULES, firing_strengths
 KIND_AFC = 0
 KIND_CASCADE_PD = 1
 KIND_FBL = 2
-CONTROLLER_KINDS = {"afc": KIND_AFC, "cascade_pd": KIND_CASCADE_PD, "fbl": KIND_FBL}
+KIND_AFC_FF = 3
+CONTROLLER_KINDS = {"afc": KIND_AFC, "cascade_pd": KIND_CASCADE_PD, "fbl": KIND_FBL,
+                    "afc_ff": KIND_AFC_FF}
 
 # ---- parameter vector layout ---------------------------------------------------------
 C_TS, C_KP, C_KD, C_KI, C_GAMMA1, C_KB, C_SIGMA, C_UMAX = range(8)
 C_ALPHA_OUTER, C_ALPHA_INNER = 8, 9  # derivative low-pass coefficients exp(-2 pi fc Ts), 0 = raw
 C_INNER_KP, C_INNER_KD = 10, 11  # cascade PD voltage loop gains, V/rad and V s/rad
 C_R_NOM, C_L_NOM, C_FBL_ALPHA = 12, 13, 14  # feedback-linearizing law (12)
-N_CONTROLLER_PARAMS = 16
+C_DELAY = 15  # extra periods of command latency (0 or 1), every kind
+# afc_ff: nominal gear ratio, sigma-modification (1/s), projection box (V, 0 = none),
+# slew-rate limit (V/s, 0 = none), anti-windup flag (1 = conditional integration)
+C_GEAR_NOM, C_LEAK, C_THETA_BOX, C_SLEW, C_ANTI_WINDUP = 16, 17, 18, 19, 20
+N_CONTROLLER_PARAMS = 21
 
 # ---- state layout, per joint row -----------------------------------------------------
 S_E_PREV, S_SMALL_E_PREV, S_INTEGRAL, S_DE_FILT, S_SMALL_DE_FILT, S_STARTED = range(6)
 S_IA_PREV, S_THETA_MD_PREV = 6, 7
 S_THETA = 8  # nine adaptive parameters
-N_STATE_COLS = S_THETA + N_RULES
+S_U_PREV = S_THETA + N_RULES  # last command computed (slew limit), V
+S_U_PEND = S_U_PREV + 1  # command waiting one period (C_DELAY = 1), V
+S_SAT_DIR = S_U_PREV + 2  # -1 / 0 / +1: the last command sat at -u_max / inside / +u_max
+N_STATE_COLS = S_SAT_DIR + 1
 
 # ---- diagnostics layout, per joint row: E, e, de, theta_md, xi[9] ----------------------
 D_E, D_SMALL_E, D_SMALL_DE, D_THETA_MD, D_XI = range(5)
@@ -77,6 +98,26 @@ def _outer_pid(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndar
     st[j, S_E_PREV] = err
     st[j, S_INTEGRAL] += ts * err
     return cp[C_KP] * err + cp[C_KD] * d_err + cp[C_KI] * st[j, S_INTEGRAL]
+
+
+@njit(cache=True)
+def _outer_ff(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndarray) -> float:
+    """afc_ff outer loop: theta_md = (theta_d + kp E + kd dE + ki I) / r_nom, anti-windup on I."""
+    ts = cp[C_TS]
+    err = theta_d - theta
+    if st[j, S_STARTED] == 0.0:
+        d_raw = 0.0
+    else:
+        d_raw = (err - st[j, S_E_PREV]) / ts
+    a = cp[C_ALPHA_OUTER]
+    d_err = a * st[j, S_DE_FILT] + (1.0 - a) * d_raw
+    st[j, S_DE_FILT] = d_err
+    st[j, S_E_PREV] = err
+    sat = st[j, S_SAT_DIR]
+    # a positive E asks for more rotor angle, i.e. more positive voltage
+    if cp[C_ANTI_WINDUP] == 0.0 or sat == 0.0 or sat * err < 0.0:
+        st[j, S_INTEGRAL] += ts * err
+    return (theta_d + cp[C_KP] * err + cp[C_KD] * d_err + cp[C_KI] * st[j, S_INTEGRAL]) / cp[C_GEAR_NOM]
 
 
 @njit(cache=True)
@@ -117,9 +158,39 @@ def controller_step_inplace(
     for j in range(2):
         started = st[j, S_STARTED]
         theta_md_prev = st[j, S_THETA_MD_PREV]
-        theta_md = _outer_pid(j, theta_d[j], theta[j], cp, st)
+        if kind == KIND_AFC_FF:
+            theta_md = _outer_ff(j, theta_d[j], theta[j], cp, st)
+        else:
+            theta_md = _outer_pid(j, theta_d[j], theta[j], cp, st)
         e, de = _inner_error(j, theta_md, theta_m[j], cp, st)
-        if kind == KIND_AFC:
+        if kind == KIND_AFC_FF:
+            xi = diag[j, D_XI:]
+            firing_strengths(e, de, cp[C_SIGMA], xi)
+            u_d = 0.0
+            for k in range(N_RULES):
+                u_d += st[j, S_THETA + k] * xi[k]
+            u = u_d + kb * e
+            slew = cp[C_SLEW]
+            if slew > 0.0 and started != 0.0:
+                du_max = slew * ts
+                u_prev = st[j, S_U_PREV]
+                if u > u_prev + du_max:
+                    u = u_prev + du_max
+                elif u < u_prev - du_max:
+                    u = u_prev - du_max
+            u = _saturate(u, umax)
+            gain = ts * cp[C_GAMMA1] * e / kb
+            leak = ts * cp[C_LEAK]
+            box = cp[C_THETA_BOX]
+            for k in range(N_RULES):
+                th = st[j, S_THETA + k] + gain * xi[k] - leak * st[j, S_THETA + k]
+                if box > 0.0:
+                    if th > box:
+                        th = box
+                    elif th < -box:
+                        th = -box
+                st[j, S_THETA + k] = th
+        elif kind == KIND_AFC:
             xi = diag[j, D_XI:]
             firing_strengths(e, de, cp[C_SIGMA], xi)
             u_d = 0.0
@@ -145,6 +216,17 @@ def controller_step_inplace(
         st[j, S_IA_PREV] = ia[j]
         st[j, S_THETA_MD_PREV] = theta_md
         st[j, S_STARTED] = 1.0
+        st[j, S_U_PREV] = u
+        if u >= umax:
+            st[j, S_SAT_DIR] = 1.0
+        elif u <= -umax:
+            st[j, S_SAT_DIR] = -1.0
+        else:
+            st[j, S_SAT_DIR] = 0.0
+        if cp[C_DELAY] > 0.0:
+            u_now = st[j, S_U_PEND]
+            st[j, S_U_PEND] = u
+            u = u_now
         u_out[j] = u
         diag[j, 0] = theta_d[j] - theta[j]
         diag[j, 1] = e

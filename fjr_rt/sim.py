@@ -24,7 +24,8 @@ from .config import Config
 from .controller import (
     C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
     C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
-    N_DIAG, controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
+    N_DIAG, N_STATE_COLS, C_ANTI_WINDUP, C_DELAY, C_GEAR_NOM, C_LEAK, C_SLEW, C_THETA_BOX,
+    controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -53,6 +54,10 @@ def pack_controller(cfg: Config) -> np.ndarray:
     cp[C_ALPHA_INNER] = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
     cp[C_INNER_KP], cp[C_INNER_KD] = c.inner_kp, c.inner_kd
     cp[C_R_NOM], cp[C_L_NOM], cp[C_FBL_ALPHA] = c.r_nominal, c.l_nominal, c.fbl_alpha
+    cp[C_DELAY] = float(cfg.simulation.command_delay)
+    cp[C_GEAR_NOM] = c.gear_nominal
+    cp[C_LEAK], cp[C_THETA_BOX], cp[C_SLEW] = c.leakage, c.theta_box, c.slew_rate
+    cp[C_ANTI_WINDUP] = 1.0 if c.anti_windup else 0.0
     return cp
 
 
@@ -83,7 +88,7 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
 def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace, stats):
     """:func:`closed_loop_kernel`, also filling ``stats`` (ST_* layout) if it has N_STATS entries."""
     x = x0.copy()
-    st = np.zeros((2, S_THETA + 9))
+    st = np.zeros((2, N_STATE_COLS))
     theta = np.empty(2)
     theta_m = np.empty(2)
     ia = np.empty(2)

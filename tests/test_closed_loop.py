@@ -42,7 +42,7 @@ def _step(state, theta, theta_m, theta_d, cp, ia=(0.0, 0.0)):
 # ---- controller step --------------------------------------------------------------------------
 def test_controller_step_is_pure():
     state = initial_state()
-    state[:, S_THETA:] = np.arange(2 * N_RULES).reshape(2, N_RULES) * 0.1
+    state[:, S_THETA:S_THETA + N_RULES] = np.arange(2 * N_RULES).reshape(2, N_RULES) * 0.1
     before = state.copy()
     _, new_state, _ = _step(state, (0.1, -0.2), (3.0, -4.0), (0.5, 0.5), _cp())
     np.testing.assert_array_equal(state, before)
@@ -70,7 +70,7 @@ def test_first_step_uses_zero_differences_and_hand_computed_update():
         assert diag[j, 2] == 0.0  # de at the first step
         assert diag[j, 3] == pytest.approx(theta_md, abs=1e-14)
         assert u[j] == pytest.approx(KB * e, abs=1e-14)
-        np.testing.assert_allclose(st[j, S_THETA:], TS * GAMMA1 * e * _xi(e, 0.0) / KB,
+        np.testing.assert_allclose(st[j, S_THETA:S_THETA + N_RULES], TS * GAMMA1 * e * _xi(e, 0.0) / KB,
                                    rtol=1e-13, atol=1e-16)
 
 
@@ -88,9 +88,9 @@ def test_second_step_differences_and_adaptive_output():
         de = (e2 - d1[j, 1]) / TS
         assert d2[j, 2] == pytest.approx(de, rel=1e-9)
         xi = _xi(e2, de)
-        u_expected = max(-40.0, min(40.0, st1[j, S_THETA:] @ xi + KB * e2))
+        u_expected = max(-40.0, min(40.0, st1[j, S_THETA:S_THETA + N_RULES] @ xi + KB * e2))
         assert u2[j] == pytest.approx(u_expected, rel=1e-12, abs=1e-12)
-        np.testing.assert_allclose(st2[j, S_THETA:], st1[j, S_THETA:] + TS * GAMMA1 * e2 * xi / KB,
+        np.testing.assert_allclose(st2[j, S_THETA:S_THETA + N_RULES], st1[j, S_THETA:S_THETA + N_RULES] + TS * GAMMA1 * e2 * xi / KB,
                                    rtol=1e-12, atol=1e-15)
 
 
@@ -108,10 +108,10 @@ def test_saturation_at_u_max(sign):
                      _cp(0.0, 0.0, 0.0))
     np.testing.assert_array_equal(u, [sign * 40.0, sign * 40.0])
     # the adaptation still integrates the unsaturated error (the law has no anti-windup)
-    assert np.sign(st[0, S_THETA:].sum()) == sign
+    assert np.sign(st[0, S_THETA:S_THETA + N_RULES].sum()) == sign
     # a large adaptive term saturates too
     state = initial_state()
-    state[:, S_THETA:] = sign * 1e3
+    state[:, S_THETA:S_THETA + N_RULES] = sign * 1e3
     u, _, _ = _step(state, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), _cp(0.0, 0.0, 0.0))
     np.testing.assert_array_equal(u, [sign * 40.0, sign * 40.0])
 
