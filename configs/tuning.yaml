@@ -8,6 +8,17 @@ tuning:
   trials: 20            # independent trials per algorithm
   seed: 1               # study seed; trial seeds are spawned from it (SeedSequence)
   horizon: null         # CF horizon in s; null = simulation.duration (20 s)
+  cost: cf              # cf = CF of (44) (the paper) | robust = ensemble cost (ours, README)
+  robust:               # the robust cost (fjr_rt/robust.py): J = (1 - q_weight) mean + q_weight quantile
+    scenarios: 8        # per evaluation: quantize on/off x substeps 2/4 x latency 0/1 period
+    gain_spread: 0.02   # every tuned gain scaled by U[1 - s, 1 + s) per scenario
+    plant_spread: 0.2   # every plant parameter scaled by U[1 - s, 1 + s) (perturbed plants)
+    plant_draws: 3      # perturbed plants per ensemble, besides the nominal one
+    quantile: 0.9
+    q_weight: 0.5
+    w_du: 5.0e-3        # rad^2 per V: per-period voltage change, both motors
+    w_sat: 0.1          # rad^2 per unit fraction of saturated samples
+    seed: 11            # ensembles: SeedSequence(trial seed + this, spawn_key=(call,))
   bounds:               # search box (closed box: a bound itself can be evaluated)
     kp: [0.0, 600.0]
     kd: [0.0, 600.0]

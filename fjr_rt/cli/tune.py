@@ -107,8 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         from ..tuning.report import table2_markdown, write_reports
         from ..tuning.study import (
-            ALGORITHMS, DaskObjective, LocalObjective, Study, StudyError, load_results,
-            study_config,
+            ALGORITHMS, Study, StudyError, load_results, make_objective, study_config,
         )
 
         out = Path(args.out)
@@ -142,18 +141,21 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.cluster:
             try:
-                objective = DaskObjective(cfg, args.cluster)
+                objective = make_objective(cfg, settings, cluster=args.cluster)
             except ImportError as exc:
                 return _err(str(exc))
             where = f"dask scheduler {args.cluster}"
         else:
-            objective = LocalObjective(cfg, args.workers)
+            objective = make_objective(cfg, settings, args.workers)
             where = f"{objective.threads} numba thread(s)"
             if objective.requested > objective.threads:
                 where += f" (asked for {objective.requested}; this machine has {objective.threads})"
         print(f"fjr-tune: {', '.join(a.upper() for a in algos)} x {settings.trials} trials, "
               f"seed {settings.seed}, horizon {cfg.simulation.duration:g} s, "
               f"{settings.pso.particles} particles x {settings.pso.iterations} iterations, "
+              f"cost {settings.cost}"
+              + (f" ({settings.robust.scenarios} scenarios)" if settings.cost == "robust" else "")
+              + ", "
               f"on {where}; out {out}", file=sys.stderr)
 
         _interrupt_on_signals()

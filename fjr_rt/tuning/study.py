@@ -59,6 +59,7 @@ import numpy as np
 
 from ..config import CONFIG_DIR, Config, ConfigError, load_config, read_yaml, to_mapping
 from ..files import atomic_write_text
+from ..robust import RobustObjective, RobustSettings, parse_robust
 from .backends import DaskBackend
 from .ga import CROSSOVERS, MUTATIONS, minimize_ga
 from .pso import BOUNDARY_RULES, minimize_pso
@@ -73,6 +74,7 @@ __all__ = [
 ALGORITHMS = ("pso", "ga")
 _ALGO_KEY = {"pso": 0, "ga": 1}
 GAIN_NAMES = ("kp", "kd", "ki")
+COSTS = ("cf", "robust")
 RESULTS_FORMAT = "fjr-tune/1"
 TUNING_DEFAULTS_FILE = CONFIG_DIR / "tuning.yaml"
 #: the case whose configuration (nominal plant) the study tunes on
@@ -140,6 +142,8 @@ class TuningSettings:
                                                   "ki": (0.0, 20.0)})
     pso: PSOSettings = field(default_factory=PSOSettings)
     ga: GASettings = field(default_factory=GASettings)
+    cost: str = "cf"  # cf (the paper's (44)) | robust (fjr_rt.robust, ours)
+    robust: RobustSettings = field(default_factory=RobustSettings)
 
     def box(self) -> list[tuple[float, float]]:
         return [tuple(self.bounds[k]) for k in GAIN_NAMES]
@@ -265,7 +269,7 @@ def parse_tuning(data: Mapping | None, path: str = "tuning",
     if data is None:
         return base
     data = _mapping(data, path)
-    top = {"trials", "seed", "horizon", "bounds", "pso", "ga"}
+    top = {"trials", "seed", "horizon", "bounds", "pso", "ga", "cost", "robust"}
     kw: dict[str, Any] = {}
     for k, v in data.items():
         kp = f"{path}.{k}"
@@ -283,6 +287,10 @@ def parse_tuning(data: Mapping | None, path: str = "tuning",
             kw[k] = dataclasses.replace(base.pso, **_section(v, kp, _PSO_RULES))
         elif k == "ga":
             kw[k] = dataclasses.replace(base.ga, **_section(v, kp, _GA_RULES))
+        elif k == "cost":
+            kw[k] = _choice(v, kp, COSTS)
+        elif k == "robust":
+            kw[k] = parse_robust(v, kp, base.robust)
     settings = dataclasses.replace(base, **kw)
     check_settings(settings, path)
     return settings
@@ -439,6 +447,84 @@ class LocalObjective:
         return c
 
 
+class LocalRobustObjective(RobustObjective):
+    """The robust cost (:mod:`fjr_rt.robust`) of a population on this machine, ``threads`` numba threads."""
+
+    def __init__(self, cfg: Config, settings: RobustSettings, threads: int | None = None):
+        super().__init__(cfg, GAIN_NAMES, settings)
+        avail = _numba_threads_available()
+        self.threads = max(1, min(int(threads or avail), avail))
+        self.requested = int(threads or avail)
+
+    @property
+    def workers(self) -> int:
+        return self.threads
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def __call__(self, X) -> np.ndarray:
+        import numba
+
+        numba.set_num_threads(self.threads)
+        return super().__call__(X)
+
+
+class DaskRobustObjective(RobustObjective):
+    """The robust cost on a ``dask.distributed`` scheduler (same numbers as local)."""
+
+    def __init__(self, cfg: Config, settings: RobustSettings, address: str, n_chunks: int | None = None):
+        from .backends import _import_distributed
+
+        super().__init__(cfg, GAIN_NAMES, settings, mapper=self._map)
+        self._dd = _import_distributed()
+        self.address = address
+        self._client = None
+        self._n_chunks = n_chunks
+
+    def _ensure(self):
+        if self._client is None:
+            self._client = self._dd.Client(self.address)
+            self.chunks = self._n_chunks or max(1, sum(self._client.nthreads().values()))
+        return self._client
+
+    def _map(self, args):
+        from ..robust import _robust_task
+
+        client = self._ensure()
+        return client.gather(client.map(_robust_task, args, pure=False))
+
+    @property
+    def workers(self) -> int:
+        self._ensure()
+        return self.chunks
+
+    def __enter__(self):
+        self._ensure()
+        return self
+
+    def __exit__(self, *exc):
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        return False
+
+
+def make_objective(cfg: Config, settings: TuningSettings, workers: int | None = None,
+                   cluster: str | None = None):
+    """The population objective of ``settings.cost``: local numba threads or a Dask scheduler."""
+    if settings.cost == "robust":
+        if cluster:
+            return DaskRobustObjective(cfg, settings.robust, cluster)
+        return LocalRobustObjective(cfg, settings.robust, workers)
+    if cluster:
+        return DaskObjective(cfg, cluster)
+    return LocalObjective(cfg, workers)
+
+
 def _dask_chunk(cfg: Config, X: np.ndarray) -> np.ndarray:
     """One Dask task: a contiguous chunk of candidates, one numba thread (module level: pickles)."""
     import numba
@@ -486,6 +572,8 @@ def run_trial(algo: str, trial: int, settings: TuningSettings, objective,
               callback: Callable | None = None) -> dict:
     """One optimizer run; returns its ``results.json`` record."""
     seed = trial_seed(settings.seed, algo, trial)
+    if hasattr(objective, "begin"):  # the robust cost: ensembles of this trial's seed
+        objective.begin(seed % (2**62))
     before = objective.n_diverged
     t0 = time.perf_counter()
     if algo == "pso":
@@ -504,7 +592,8 @@ def run_trial(algo: str, trial: int, settings: TuningSettings, objective,
         "trial": int(trial),
         "seed": seed,
         "best_gains": dict(zip(GAIN_NAMES, map(float, res.x))),
-        "best_cf": float(res.fun),
+        "best_cf": float(res.fun),  # the tuning cost (CF, or J of the robust cost)
+        "cost": settings.cost,
         "nfev": int(res.nfev),
         "nit": int(res.nit),
         "n_diverged": int(objective.n_diverged - before),
