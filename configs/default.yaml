@@ -43,6 +43,7 @@ controller:
   theta_box: 0.0
   slew_rate: 0.0
   anti_windup: true
+  gravity_feedforward: false
 simulation:
   duration: 20.0
   substeps: 2

@@ -66,6 +66,7 @@ class ControllerConfig:
     theta_box: float = 0.0  # afc_ff: projection of every Theta entry onto [-box, box], V (0 = none)
     slew_rate: float = 0.0  # afc_ff: voltage slew-rate limit, V/s (0 = none)
     anti_windup: bool = True  # afc_ff: freeze the integrator while the command is saturated
+    gravity_feedforward: bool = False  # afc_ff: add g(theta_d)/(K r) of the nominal plant to theta_md
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,8 @@ the same fuzzy inner loop, with
     Theta_{k+1} = P_box(Theta_k + Ts (gamma1 e_k xi_k / Kb_nom - leak Theta_k))
 where leak (1/s) is the sigma-modification and P_box clips every entry to [-box, box] V
 (box = 0: no projection). An optional slew-rate limit bounds |u_k - u_{k-1}| <= slew Ts.
+Optional gravity feed-forward (nominal model): theta_md += g(theta_d) / (K r_nom), the static
+spring deflection the reference needs (what the integrator would otherwise build up).
 
 Every kind: with ``C_DELAY`` = 1 the command computed at period k is sent at k + 1 (one
 extra period of transport latency, what the real-time loop adds; the robust cost uses it).
@@ -53,7 +55,10 @@ C_DELAY = 15  # extra periods of command latency (0 or 1), every kind
 # afc_ff: nominal gear ratio, sigma-modification (1/s), projection box (V, 0 = none),
 # slew-rate limit (V/s, 0 = none), anti-windup flag (1 = conditional integration)
 C_GEAR_NOM, C_LEAK, C_THETA_BOX, C_SLEW, C_ANTI_WINDUP = 16, 17, 18, 19, 20
-N_CONTROLLER_PARAMS = 21
+# afc_ff gravity feed-forward with the nominal model: g1 = A cos(q1 + q2) + B cos q1,
+# g2 = A cos(q1 + q2) (N m), spring stiffness K per joint; flag 1 = on
+C_GRAV_A, C_GRAV_B, C_K_NOM1, C_K_NOM2, C_GRAV_FF = 21, 22, 23, 24, 25
+N_CONTROLLER_PARAMS = 26
 
 # ---- state layout, per joint row -----------------------------------------------------
 S_E_PREV, S_SMALL_E_PREV, S_INTEGRAL, S_DE_FILT, S_SMALL_DE_FILT, S_STARTED = range(6)
@@ -121,6 +126,15 @@ def _outer_ff(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndarr
 
 
 @njit(cache=True)
+def gravity_deflection(j: int, theta_d: np.ndarray, cp: np.ndarray) -> float:
+    """Nominal static spring deflection g_j(theta_d) / K_j of joint j (link rad)."""
+    c12 = math.cos(theta_d[0] + theta_d[1])
+    if j == 0:
+        return (cp[C_GRAV_A] * c12 + cp[C_GRAV_B] * math.cos(theta_d[0])) / cp[C_K_NOM1]
+    return cp[C_GRAV_A] * c12 / cp[C_K_NOM2]
+
+
+@njit(cache=True)
 def _inner_error(j: int, theta_md: float, theta_m: float, cp: np.ndarray, st: np.ndarray):
     """Rotor-angle error e and its filtered difference de. Updates st."""
     e = theta_md - theta_m
@@ -160,6 +174,8 @@ def controller_step_inplace(
         theta_md_prev = st[j, S_THETA_MD_PREV]
         if kind == KIND_AFC_FF:
             theta_md = _outer_ff(j, theta_d[j], theta[j], cp, st)
+            if cp[C_GRAV_FF] != 0.0:
+                theta_md += gravity_deflection(j, theta_d, cp) / cp[C_GEAR_NOM]
         else:
             theta_md = _outer_pid(j, theta_d[j], theta[j], cp, st)
         e, de = _inner_error(j, theta_md, theta_m[j], cp, st)

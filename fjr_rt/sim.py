@@ -25,6 +25,7 @@ from .controller import (
     C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
     C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
     N_DIAG, N_STATE_COLS, C_ANTI_WINDUP, C_DELAY, C_GEAR_NOM, C_LEAK, C_SLEW, C_THETA_BOX,
+    C_GRAV_A, C_GRAV_B, C_GRAV_FF, C_K_NOM1, C_K_NOM2,
     controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
 )
 
@@ -58,6 +59,13 @@ def pack_controller(cfg: Config) -> np.ndarray:
     cp[C_GEAR_NOM] = c.gear_nominal
     cp[C_LEAK], cp[C_THETA_BOX], cp[C_SLEW] = c.leakage, c.theta_box, c.slew_rate
     cp[C_ANTI_WINDUP] = 1.0 if c.anti_windup else 0.0
+    # the controller's model: the configured plant *before* ``scale`` (the nominal plant;
+    # case 3 and the Monte Carlo perturb only the true plant)
+    links = cfg.plant.links
+    cp[C_GRAV_A] = links.m2 * links.l2 * links.g
+    cp[C_GRAV_B] = (links.m1 + links.m2) * links.l1 * links.g
+    cp[C_K_NOM1], cp[C_K_NOM2] = cfg.plant.motor.K
+    cp[C_GRAV_FF] = 1.0 if c.gravity_feedforward else 0.0
     return cp
 
 
