@@ -49,6 +49,6 @@ simulation:
   substeps: 2
   quantize: true
   command_delay: 0
-  reference:
+  trajectory:
     amplitude: [1.0, 1.0]
     half_period: 20.0
