@@ -32,6 +32,11 @@ from .batch import (
 from .config import CONFIG_DIR, Config, ConfigError, deep_merge, load_config, read_yaml
 from .kinds import KIND_NAMES, reported_parameters
 
+from .robust import RobustObjective, RobustSettings, parse_robust
+
+#: tuning costs of fjr-compare: batch's cf / effort, and the robust ensemble cost (fjr_rt.robust)
+COMPARE_COSTS = COSTS + ("robust",)
+
 REPO = CONFIG_DIR.parent
 DEFAULT_CONFIG = CONFIG_DIR / "compare.yaml"
 
@@ -42,6 +47,7 @@ class ControllerSpec:
     name: str
     kind: str
     bounds: dict[str, tuple[float, float]]
+    base: Path | None = None  # overlay with the controller's fixed settings (e.g. afc_ff's filters)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -63,6 +69,7 @@ class CompareSettings:
     controllers: dict[str, ControllerSpec]
     costs: tuple[str, ...] = COSTS
     weights: tuple[float, float] = (1.0e-4, 1.0e-2)
+    robust: RobustSettings = field(default_factory=RobustSettings)
     particles: int = 20
     iterations: int = 100
     seed: int = 1
@@ -97,12 +104,12 @@ def _path(value: Any, path: str) -> Path:
 def parse_settings(data: Mapping) -> CompareSettings:
     """Strictly validate a ``compare:`` mapping (see configs/compare.yaml)."""
     top = ("costs", "weights", "pso", "gains_dir", "controllers", "case1_gains", "paper_reference",
-           "out", "montecarlo")
+           "out", "montecarlo", "robust")
     _keys(data, top, "compare")
     controllers = {}
     for name, spec in (data.get("controllers") or {}).items():
         path = f"compare.controllers.{name}"
-        _keys(spec, ("kind", "bounds"), path)
+        _keys(spec, ("kind", "bounds", "base"), path)
         kind = spec.get("kind", name)
         if kind not in KIND_NAMES:
             raise ConfigError(f"{path}.kind: must be one of {', '.join(KIND_NAMES)}, got {kind!r}")
@@ -118,13 +125,14 @@ def parse_settings(data: Mapping) -> CompareSettings:
             bounds[pname] = (float(b[0]), float(b[1]))
         if not bounds:
             raise ConfigError(f"{path}.bounds: at least one parameter to tune")
-        controllers[name] = ControllerSpec(name, kind, bounds)
+        base = _path(spec["base"], f"{path}.base") if spec.get("base") is not None else None
+        controllers[name] = ControllerSpec(name, kind, bounds, base)
     if not controllers:
         raise ConfigError("compare.controllers: at least one controller")
     costs = tuple(data.get("costs", COSTS))
     for c in costs:
-        if c not in COSTS:
-            raise ConfigError(f"compare.costs: must be some of {', '.join(COSTS)}, got {c!r}")
+        if c not in COMPARE_COSTS:
+            raise ConfigError(f"compare.costs: must be some of {', '.join(COMPARE_COSTS)}, got {c!r}")
     pso = data.get("pso") or {}
     _keys(pso, ("particles", "iterations", "seed"), "compare.pso")
     mc = data.get("montecarlo") or {}
@@ -150,6 +158,7 @@ def parse_settings(data: Mapping) -> CompareSettings:
     return CompareSettings(
         controllers=controllers,
         costs=costs,
+        robust=parse_robust(data.get("robust"), "compare.robust"),
         weights=weights_from(data.get("weights")),
         particles=_int(pso.get("particles", 20), "compare.pso.particles"),
         iterations=_int(pso.get("iterations", 100), "compare.pso.iterations"),
@@ -179,9 +188,11 @@ def load_settings(*paths: str | Path | None) -> CompareSettings:
     return parse_settings(merged)
 
 
-def base_config(kind: str, case: int = 2, duration: float | None = None) -> Config:
-    """The case's configuration with controller ``kind`` (and an optional shorter horizon)."""
-    cfg = load_config(case=case)
+def base_config(kind: str, case: int = 2, duration: float | None = None,
+                base: Path | None = None) -> Config:
+    """The case's configuration (overlaid by ``base``) with controller ``kind`` (and an optional
+    shorter horizon)."""
+    cfg = load_config(base, case=case)
     cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, kind=kind))
     if duration is not None:
         cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
@@ -208,13 +219,16 @@ def tune_controller(spec: ControllerSpec, cost: str, settings: CompareSettings,
     """PSO over ``spec.bounds`` minimizing ``cost`` on the nominal plant (case-2 conditions)."""
     from .tuning import minimize_pso
 
-    cfg = base_config(spec.kind, 2, duration)
+    cfg = base_config(spec.kind, 2, duration, spec.base)
     names = spec.names
     bounds = [spec.bounds[n] for n in names]
     weights = settings.weights
 
-    def fun(X):
-        return cost_of_params(cfg, names, X, cost, weights)
+    if cost == "robust":  # seeded ensembles: call c of this run uses ensemble c of the PSO seed
+        fun = RobustObjective(cfg, names, settings.robust, seed=settings.seed)
+    else:
+        def fun(X):
+            return cost_of_params(cfg, names, X, cost, weights)
 
     def callback(res):
         if progress and (res.nit % 10 == 0):
@@ -266,7 +280,8 @@ def write_gains(outcome: TuneOutcome, settings: CompareSettings, path: Path | No
     path.parent.mkdir(parents=True, exist_ok=True)
     m = outcome.metrics
     w = settings.weights
-    cost_text = "CF" if outcome.cost == "cf" else f"effort (w_u2={w[0]:g}, w_du={w[1]:g})"
+    cost_text = {"cf": "CF", "robust": "robust (fjr_rt.robust, compare.robust settings)"}.get(
+        outcome.cost, f"effort (w_u2={w[0]:g}, w_du={w[1]:g})")
     header = (
         f"# {outcome.controller} ({outcome.kind}) tuned by `fjr-compare --tune`: PSO "
         f"{settings.particles} particles x {settings.iterations} iterations (nfev {outcome.nfev}), "

@@ -25,7 +25,8 @@ VOLATILE = ("wall_time_s", "evals_per_s", "workers")
 
 
 def _run(console_script, env, *args, timeout=120, check=True):
-    proc = subprocess.run([console_script("fjr-tune"), *args], env=env, capture_output=True,
+    # the final HIL bus check has its own test (tests/test_tune_bus.py)
+    proc = subprocess.run([console_script("fjr-tune"), *args, "--no-bus-check"], env=env, capture_output=True,
                           text=True, timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"fjr-tune {' '.join(args)} -> {proc.returncode}\n{proc.stderr}")

@@ -77,7 +77,56 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--report-only", action="store_true",
                     help="rebuild table2.md, figures and best_gains.yaml from results.json in --out")
     ap.add_argument("--quiet", action="store_true", help="no progress display")
+    ap.add_argument("--no-bus-check", action="store_true",
+                    help="skip the final lock-step HIL run of the best gains (default: run it over the "
+                         "tuning horizon and require it to equal the offline run bit for bit)")
+    ap.add_argument("--realtime-check", action="store_true",
+                    help="after the lock-step check, also run the best gains in a real-time HIL run "
+                         "and report its CF beside the offline CF")
     return ap
+
+
+def bus_check(config: str | None, gains: Path, duration: float, out: Path, realtime: bool) -> int:
+    """Run the best gains on the bus: lock-step (must equal the offline run bit for bit), then
+    optionally real-time. Prints one line per run; returns 0, or 1 if the lock-step run differs."""
+    import dataclasses
+
+    from ..config import load_config
+    from ..hil import compare_with_offline, run_hil
+    from ..sim import simulate
+
+    cfg = load_config(config, gains, case=2)
+    cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
+    tr = simulate(cfg)
+    extra = ["--config", str(config)] if config else []
+    res = run_hil(2, "lockstep", out / "hil-lockstep", duration, extra_args=extra,
+                  controller_args=["--gains", str(gains)], quiet=True)
+    if not res.ok:
+        print(f"fjr-tune: bus check: lock-step HIL run failed (controller exit {res.controller_status}, "
+              f"emulator exit {res.emulator_status}); record in {res.out}", file=sys.stderr)
+        return 1
+    n, dth, du, dTh = compare_with_offline(res.out, tr)
+    same = dth == du == dTh == 0 and n == len(tr.data)
+    print(f"bus check, lock-step HIL ({' '.join(res.bus_args[:4])}): {n} cycles, offline CF {tr.cost!r}; "
+          f"max |dtheta| {dth:.3g} rad, max |du| {du:.3g} V -> "
+          + ("bit for bit" if same else "DIFFERS from the offline run"))
+    if not same:
+        return 1
+    cf_ls = res.controller.get("metrics", {}).get("cost")
+    if realtime:
+        rt = run_hil(2, "realtime", out / "hil-realtime", duration, extra_args=extra,
+                     controller_args=["--gains", str(gains)], quiet=True)
+        m = rt.controller.get("metrics", {})
+        cf = m.get("cost")
+        if rt.ok and cf is not None:
+            print(f"bus check, real-time HIL: CF {cf:.6g} from the measured angles (lock-step, same "
+                  f"definition: {cf_ls:.6g}; offline {tr.cost:.6g}; real-time vs offline "
+                  f"{100 * (cf / tr.cost - 1):+.1f} %); record in {rt.out}")
+        else:
+            print(f"fjr-tune: bus check: real-time HIL run did not complete (controller exit "
+                  f"{rt.controller_status}); record in {rt.out}", file=sys.stderr)
+            return 1
+    return 0
 
 
 def _interrupt_on_signals() -> None:
@@ -176,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
                               settings=doc["settings"]))
         print(f"study wall time this session: {study.session_wall:.1f} s")
         print("wrote " + ", ".join(str(p) for p in [study.results_path, *paths]))
+        best = out / "best_gains.yaml"
+        if not args.no_bus_check and best.exists():
+            return bus_check(args.config, best, cfg.simulation.duration, out, args.realtime_check)
         return 0
 
     return run_cli("fjr-tune", body)
