@@ -20,11 +20,21 @@ PAPER = {  # SYSTEM.md §6: the paper's reported figures ("—" = not reported)
 }
 
 
-def row(label: str, cfg) -> str:
+def _rel(path: str) -> str:
+    from pathlib import Path
+
+    p = Path(path).resolve()
+    root = CONFIG_DIR.parent
+    return str(p.relative_to(root)) if p.is_relative_to(root) else str(p)
+
+
+def row(label: str, cfg, gains_file: str | None = None) -> str:
     s = summarize_trace(simulate(cfg))
     g = cfg.controller.gains
+    # tuned gains are a cliff edge: point at the file (full precision) instead of rounding
+    gains = f"`{gains_file}`" if gains_file else f"{g.kp:g} / {g.kd:g} / {g.ki:g}"
     f = lambda p, d=3: f"{p[0]:.{d}f} / {p[1]:.{d}f}"  # noqa: E731
-    return (f"| {label} | {g.kp:g} / {g.kd:g} / {g.ki:g} | {f(s.max_abs_error)} | {s.cost:.4f}"
+    return (f"| {label} | {gains} | {f(s.max_abs_error)} | {s.cost:.4f}"
             f"{' (diverged)' if s.diverged else ''} | {f(s.max_abs_voltage, 2)} | "
             f"{100 * s.saturation_fraction[0]:.1f} / {100 * s.saturation_fraction[1]:.1f} | "
             f"{s.chattering[0]:.0f} / {s.chattering[1]:.0f} | {PAPER.get(label, '—')} |")
@@ -41,10 +51,10 @@ def main() -> None:
     print(row("case 2, paper gains (408.89/246.98/13.87)", load_config(case=2)))
     have_pso = Path(args.gains).exists()
     if have_pso:
-        print(row("case 2, our PSO gains", load_config(args.gains, case=2)))
+        print(row("case 2, our PSO gains", load_config(args.gains, case=2), _rel(args.gains)))
     print(row("case 3, paper gains", load_config(case=3)))
     if have_pso:
-        print(row("case 3, our PSO gains", load_config(args.gains, case=3)))
+        print(row("case 3, our PSO gains", load_config(args.gains, case=3), _rel(args.gains)))
 
 
 if __name__ == "__main__":
