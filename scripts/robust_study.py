@@ -67,13 +67,16 @@ def figure(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 5.5))
+    placed: list[tuple[float, float]] = []
     for r in rows:
         x, y = r["cf"], max(r["tv"])
+        near = sum(1 for (a, b) in placed if 1 / 1.5 < x / a < 1.5 and 1 / 1.5 < y / b < 1.5)
+        placed.append((x, y))
         robust = r["mc_ok"] == r["mc_draws"]
         ax.scatter([x], [y], s=90, marker="o" if robust else "X",
                    facecolors="tab:green" if robust else "tab:red", edgecolors="k", zorder=3)
         ax.annotate(f"{r['label']}\n(MC {r['mc_ok']}/{r['mc_draws']}, sat {100 * max(r['saturation']):.1f} %)",
-                    (x, y), textcoords="offset points", xytext=(6, 4), fontsize=7)
+                    (x, y), textcoords="offset points", xytext=(6, 4 - 26 * near), fontsize=7)
     ax.axvline(0.01, color="grey", ls="--", lw=0.8)
     ax.axhline(1000.0, color="grey", ls="--", lw=0.8)
     ax.text(0.0101, 1050, "targets: CF <= 0.01, TV <= 1000 V/s", fontsize=7, color="grey")
