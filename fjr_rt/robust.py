@@ -28,9 +28,8 @@ population is split into chunks, or on the backend (local / Dask).
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -40,7 +39,7 @@ from .batch import (
     M_CF, M_DIVERGED, M_MEAN_DU, M_SAT, MC_PARAMETERS, controller_rows, evaluate_rows,
     factor_columns, perturbed_plant,
 )
-from .config import Config, ConfigError
+from .config import Config, build, limits
 from .controller import C_DELAY
 from .sim import DIVERGED_COST
 
@@ -63,12 +62,10 @@ class RobustSettings:
         return dataclasses.asdict(self)
 
 
-_RULES = {
-    "scenarios": ("int", 1, None), "plant_draws": ("int", 0, None), "seed": ("int", 0, None),
-    "gain_spread": ("float", 0.0, 0.5), "plant_spread": ("float", 0.0, 0.9),
-    "quantile": ("float", 0.0, 1.0), "q_weight": ("float", 0.0, 1.0),
-    "w_du": ("float", 0.0, None), "w_sat": ("float", 0.0, None),
-}
+# ranges of the validator (fjr_rt.validate), as written in configs/tuning.yaml
+limits(RobustSettings, scenarios="[1, 1e4]", gain_spread="[0, 0.5]", plant_spread="[0, 0.9]",
+       plant_draws="[0, 1e4]", quantile="[0, 1]", q_weight="[0, 1]", w_du="[0, 1e6]",
+       w_sat="[0, 1e6]", seed="[0, 1e18]")
 
 
 def parse_robust(data: Mapping | None, path: str, base: RobustSettings | None = None) -> RobustSettings:
@@ -76,27 +73,7 @@ def parse_robust(data: Mapping | None, path: str, base: RobustSettings | None = 
     base = base or RobustSettings()
     if data is None:
         return base
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{path}: expected a mapping, got {type(data).__name__}")
-    kw: dict[str, Any] = {}
-    for k, v in data.items():
-        kp = f"{path}.{k}"
-        if k not in _RULES:
-            raise ConfigError(f"{kp}: unknown key (expected one of: {', '.join(sorted(_RULES))})")
-        typ, lo, hi = _RULES[k]
-        if typ == "int":
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ConfigError(f"{kp}: expected an integer, got {type(v).__name__} {v!r}")
-        else:
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{kp}: expected a number, got {type(v).__name__} {v!r}")
-            if not math.isfinite(v):
-                raise ConfigError(f"{kp}: must be finite, got {v}")
-        if v < lo or (hi is not None and v > hi):
-            rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
-            raise ConfigError(f"{kp}: must be {rng}, got {v}")
-        kw[k] = int(v) if typ == "int" else float(v)
-    return dataclasses.replace(base, **kw)
+    return build(RobustSettings, data, path, base=base)
 
 
 #: structural variants in order: (quantize, substeps, command_delay)
