@@ -50,13 +50,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-bus-check", action="store_true",
                     help="skip the final lock-step HIL run of the best gains (default: run it over the "
                          "tuning horizon and require it to equal the offline run bit for bit)")
+    ap.add_argument("--bus-config", action="append", default=[], metavar="FILE",
+                    help="extra overlay for both HIL processes of the bus check (e.g. "
+                         "configs/bus/tolerant.yaml on a loaded host); repeatable")
     ap.add_argument("--realtime-check", action="store_true",
                     help="after the lock-step check, also run the best gains in a real-time HIL run "
                          "and report its CF beside the offline CF")
     return ap
 
 
-def bus_check(config: str | None, gains: Path, duration: float, out: Path, realtime: bool) -> int:
+def bus_check(config: str | None, gains: Path, duration: float, out: Path, realtime: bool,
+              bus_configs: list[str] | tuple = ()) -> int:
     """Run the best gains on the bus: lock-step (must equal the offline run bit for bit), then
     optionally real-time. Prints one line per run; returns 0, or 1 if the lock-step run differs."""
     import dataclasses
@@ -65,10 +69,10 @@ def bus_check(config: str | None, gains: Path, duration: float, out: Path, realt
     from ..hil import compare_with_offline, run_hil
     from ..sim import simulate
 
-    cfg = load_config(config, gains, case=2)
+    cfg = load_config(config, *bus_configs, gains, case=2)
     cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
     tr = simulate(cfg)
-    extra = ["--config", str(config)] if config else []
+    extra = [a for c in ([config] if config else []) + list(bus_configs) for a in ("--config", str(c))]
     res = run_hil(2, "lockstep", out / "hil-lockstep", duration, extra_args=extra,
                   controller_args=["--gains", str(gains)], quiet=True)
     if not res.ok:
@@ -198,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         print("wrote " + ", ".join(str(p) for p in [study.results_path, *paths]))
         best = out / "best_gains.yaml"
         if not args.no_bus_check and best.exists():
-            return bus_check(args.config, best, cfg.simulation.duration, out, args.realtime_check)
+            return bus_check(args.config, best, cfg.simulation.duration, out, args.realtime_check,
+                             args.bus_config)
         return 0
 
     return run_cli("fjr-tune", body, out=lambda: Path(args.out))
