@@ -62,6 +62,12 @@ class ControllerConfig:
     r_nominal: float = 1.26  # fbl: nominal armature resistance, ohm
     l_nominal: float = 0.001  # fbl: nominal inductance, H
     fbl_alpha: float = 50.0  # fbl: alpha of law (12), 1/s
+    gear_nominal: float = 0.01  # afc_ff: nominal gear ratio r of the reference feed-forward
+    leakage: float = 0.0  # afc_ff: sigma-modification of the adaptation, 1/s (0 = none)
+    theta_box: float = 0.0  # afc_ff: projection of every Theta entry onto [-box, box], V (0 = none)
+    slew_rate: float = 0.0  # afc_ff: voltage slew-rate limit, V/s (0 = none)
+    anti_windup: bool = True  # afc_ff: freeze the integrator while the command is saturated
+    gravity_feedforward: bool = False  # afc_ff: add g(theta_d)/(K r) of the nominal plant to theta_md
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,7 @@ class SimulationConfig:
     duration: float = 20.0  # s
     substeps: int = 2  # RK4 steps per control period
     quantize: bool = True  # sensor and command quantization (plant_emulator.sensors)
+    command_delay: int = 0  # extra control periods before a command applies (0 or 1)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
 
 
@@ -109,9 +116,10 @@ limits(Gains, kp="[0, 1e6]", kd="[0, 1e6]", ki="[0, 1e6]")
 limits(ControllerConfig, ts="[1e-5, 1]", gamma1="(0, 1e9]", kb_nominal="(0, 1e2]", sigma="(0, 1e2]",
        u_max="(0, 1e3]", derivative_cutoff_hz="[0, 1e6]", inner_derivative_cutoff_hz="[0, 1e6]",
        inner_kp="[0, 1e6]", inner_kd="[0, 1e6]", r_nominal="[0, 1e3]", l_nominal="[0, 10]",
-       fbl_alpha="[0, 1e6]")
+       fbl_alpha="[0, 1e6]", gear_nominal="(0, 1]", leakage="[0, 1e3]", theta_box="[0, 1e3]",
+       slew_rate="[0, 1e9]")
 limits(TrajectoryConfig, amplitude="[-1e2, 1e2]", half_period="(0, 1e5]")
-limits(SimulationConfig, duration="(0, 1e5]", substeps="[1, 1000]")
+limits(SimulationConfig, duration="(0, 1e5]", substeps="[1, 1000]", command_delay="[0, 1]")
 CHOICES = {(ControllerConfig, "kind"): KIND_NAMES}
 for (_cls, _name), _values in CHOICES.items():
     choices(_cls, **{_name: _values})

@@ -15,7 +15,8 @@ from fjr_rt.kinds import (
 from fjr_rt.sim import pack_controller
 
 #: ControllerConfig fields that are not a vector entry of their own
-NOT_PACKED = {"kind", "gains", "derivative_cutoff_hz", "inner_derivative_cutoff_hz"}
+NOT_PACKED = {"kind", "gains", "derivative_cutoff_hz", "inner_derivative_cutoff_hz",
+              "anti_windup", "gravity_feedforward"}  # derived entries (flags packed as 1.0 / 0.0)
 
 
 def _get(obj, path):
