@@ -4,8 +4,12 @@ The processes are started and stopped by the pair harness (:mod:`fjr_rt.pair`)."
 
 from __future__ import annotations
 
+import json
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from signal import SIGTERM
 from collections.abc import Sequence
 
 import numpy as np
@@ -24,6 +28,7 @@ class HilResult:
     emulator_status: int
     controller: dict = field(default_factory=dict)
     emulator: dict = field(default_factory=dict)
+    auth: bool = False  # the pair authenticated its frames with an ephemeral key
 
     @property
     def ok(self) -> bool:
@@ -39,16 +44,46 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
             duration: float | None = None, bus: PairBus | None = None,
             extra_args: Sequence[str] = (), controller_args: Sequence[str] = (),
             emulator_args: Sequence[str] = (), timeout: float | None = None,
-            quiet: bool = False) -> HilResult:
+            quiet: bool = False, auth: bool = False) -> HilResult:
     """Start the emulator, then the controller; wait for the controller; stop the emulator.
 
     ``extra_args`` go to both processes; the controller runs ``duration`` s (default: the
-    config's). Past ``timeout`` (default 60 s + 20 x the duration) the controller is stopped."""
+    config's). Past ``timeout`` (default 60 s + 20 x the duration) the controller is stopped.
+    ``auth``: an ephemeral key for this pair only (a 0600 file in a private temporary
+    directory, removed afterwards); every frame is authenticated (CAN FD)."""
+    keydir = tempfile.mkdtemp(prefix="fjr-key-") if auth else None
+    try:
+        if keydir is not None:
+            from .protocol.secoc import write_key
+
+            key = write_key(Path(keydir) / "pair.key")
+            overlay = Path(keydir) / "auth.yaml"
+            overlay.write_text("bus: " + json.dumps({"auth_key_file": str(key)}) + "\n")
+            extra_args = [*extra_args, "--config", str(overlay)]
+        res = _run_pair(case, mode, out, duration, bus, extra_args, controller_args, emulator_args,
+                        timeout, quiet)
+        res.auth = auth
+        return res
+    finally:
+        if keydir is not None:
+            shutil.rmtree(keydir, ignore_errors=True)
+
+
+def _run_pair(case, mode, out, duration, bus, extra_args, controller_args, emulator_args,
+              timeout, quiet) -> HilResult:
     out = Path(out or f"runs/hil-case{case}-{mode}")
     pair = Pair(out, bus, mode=mode, case=case, args=extra_args,
                 controller_args=[*(["--duration", str(duration)] if duration else []), *controller_args],
                 emulator_args=emulator_args, output="devnull" if quiet else "inherit")
-    status = pair.run(timeout or (60.0 + 20.0 * (duration or 20.0)))
+    try:
+        pair.start_both()
+        status = pair.finish(timeout or (60.0 + 20.0 * (duration or 20.0)))
+    except BaseException:  # Ctrl-C or SIGTERM: stop both the way a user would (their records close)
+        for p in pair.alive():
+            p.stop(SIGTERM)
+        raise
+    finally:
+        pair.cleanup()
     return HilResult(out, pair.bus.args, status["controller"], status["emulator"],
                      pair.procs["controller"].summary(), pair.procs["emulator"].summary())
 

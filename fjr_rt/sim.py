@@ -29,7 +29,7 @@ from .controller import (
 )
 from .kinds import (
     C_ALPHA_INNER, C_ALPHA_OUTER, C_KD, C_KI, C_KP, C_TS, C_UMAX, N_CONTROLLER_PARAMS, PARAMS,
-    kind_code,
+    kind_code, C_ANTI_WINDUP, C_DELAY, C_GRAV_FF, C_GRAV_A, C_GRAV_B, C_K_NOM1, C_K_NOM2,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -66,6 +66,15 @@ def pack_controller(cfg: Config) -> np.ndarray:
             cp[param.index] = value
     cp[C_ALPHA_OUTER] = lowpass_coefficient(c.derivative_cutoff_hz, c.ts)
     cp[C_ALPHA_INNER] = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
+    cp[C_DELAY] = float(cfg.simulation.command_delay)
+    cp[C_ANTI_WINDUP] = 1.0 if c.anti_windup else 0.0
+    cp[C_GRAV_FF] = 1.0 if c.gravity_feedforward else 0.0
+    # the controller's model for the gravity feed-forward: the configured plant *before*
+    # ``scale`` (the nominal plant; case 3 and the Monte Carlo perturb only the true plant)
+    links = cfg.plant.links
+    cp[C_GRAV_A] = links.m2 * links.l2 * links.g
+    cp[C_GRAV_B] = (links.m1 + links.m2) * links.l1 * links.g
+    cp[C_K_NOM1], cp[C_K_NOM2] = cfg.plant.motor.K
     return cp
 
 
@@ -86,7 +95,9 @@ def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_per
     """Run ``steps`` control periods; fill ``trace`` (steps + 1, N_TRACE) if it has rows.
 
     Returns (cost CF, steps completed, diverged flag). CF = (1/T) sum Ts (E1^2 + E2^2)
-    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts.
+    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts. A state leaving the
+    envelope or a non-finite controller output (command or theta_md) is divergence: the
+    cost is DIVERGED_COST.
     """
     return closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace,
                             np.zeros(0))
@@ -147,6 +158,12 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
         if want_stats:
             max_e1 = max(max_e1, abs(e1))
             max_e2 = max(max_e2, abs(e2))
+        # a non-finite controller output (e.g. gains so large the state overflows) is
+        # divergence, not a silent 0 V on the bus
+        if not (math.isfinite(u[0]) and math.isfinite(u[1])
+                and math.isfinite(diag[0, D_THETA_MD]) and math.isfinite(diag[1, D_THETA_MD])):
+            diverged = True
+            break
         if k == steps:
             break
         acc += ts * (e1 * e1 + e2 * e2)
@@ -196,7 +213,7 @@ class Trace:
     """A closed-loop run sampled at the control period (columns: :data:`TRACE_COLUMNS`)."""
 
     data: np.ndarray  # (n, N_TRACE)
-    cost: float  # CF of SYSTEM.md §5
+    cost: float  # CF of docs/model.md §5
     diverged: bool
     config: Config
 

@@ -57,7 +57,7 @@ def test_emulator_watchdog_lockstep_latches_until_reenable(procs, hil_bus, tmp_p
     emu.wait_event("state", new="operational", timeout=60)
     peer = Peer(hil_bus, EMU_RX)
     try:
-        peer.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, LOCKSTEP)
+        peer.bind_as_controller(LOCKSTEP)
         u = (1.5, -2.0)  # exact on the CMD scaling (1/512 V)
 
         def step(cycle: int, enable: int | None = 1) -> dict:
@@ -83,16 +83,24 @@ def test_emulator_watchdog_lockstep_latches_until_reenable(procs, hil_bus, tmp_p
         assert fb["fault1"] == 1
         fb = step(11, 1)  # ... and enable = 1 re-enables
         assert fb["fault1"] == fb["fault2"] == 0 and fb["enabled1"] == 1 and fb["cmd_seq_echo"] == 10
-        # a controller that restarts (new session nonce) latches the drive again
-        peer.restart(0x0BADCAFE)
-        for _ in range(2):  # a restarted peer's first frame may be a counter jump (rejected)
-            peer.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, LOCKSTEP)
-            time.sleep(0.05)
-        fb = step(12, 1)
-        assert fb["fault1"] == 1
+        # another controller (new session nonce) claiming this drive changes nothing ...
+        other = Peer(hil_bus, EMU_RX, nonce=0x0BADCAFE)
+        try:
+            other.peer_nonce = peer.peer_nonce
+            for _ in range(2):
+                other.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, LOCKSTEP)
+                time.sleep(0.05)
+            other.send(CMD, u1=-7.0, u2=7.0, enable1=1, enable2=1, cmd_seq=11)  # its own session
+        finally:
+            other.close()
+        fb = step(12, 1)  # ... the bound session drives on
+        assert fb["fault1"] == 0 and fb["cmd_seq_echo"] == 11
+        emu.wait_event("foreign_controller", nonce="0badcafe", timeout=10)
+        # a restarted controller (new nonce, silent old session) binds only after the old
+        # session is released, and must re-enable the drive itself
         peer.drain(0.1)
         reasons = [v["reason"] for v in peer.received(EMCY_EMULATOR)]
-        assert reasons == [REASON["command_timeout"], REASON["peer_restarted"]], reasons
+        assert reasons == [REASON["command_timeout"]], reasons
     finally:
         peer.close()
     emu.signal(signal.SIGTERM)
@@ -107,12 +115,13 @@ def test_emulator_watchdog_lockstep_latches_until_reenable(procs, hil_bus, tmp_p
     for s in (8, 9, 10):
         assert uu(s) == (0.0, 0.0) and lat(s) == 1, s
     assert uu(11) == u and lat(11) == 0
-    assert uu(12) == (0.0, 0.0) and lat(12) == 1
+    assert uu(12) == u and lat(12) == 0  # the other controller's command was never applied
     kinds = [(e["event"], e.get("reason")) for e in emu.events()]
-    assert ("drive_latched", "command_timeout") in kinds and ("drive_latched", "peer_restarted") in kinds
+    assert ("drive_latched", "command_timeout") in kinds
     assert ("drive_reenabled", None) in kinds
     s = emu.summary()
-    assert s["latches"] == 2 and s["stop_signal"] == "SIGTERM"
+    assert s["latches"] == 1 and s["stop_signal"] == "SIGTERM"
+    assert s["frames_received"]["errors"].get("foreign_session", 0) >= 1
 
 
 def _stream(peer: Peer, duration: float, seq0: int, enable: int = 1, period: float = TS):
@@ -168,7 +177,7 @@ def test_emulator_watchdog_realtime_latches_until_reenable(procs, hil_bus, tmp_p
     emu.wait_event("state", new="pre_operational", timeout=60)
     peer = Peer(hil_bus, EMU_RX)
     try:
-        peer.heartbeat(HEARTBEAT_CONTROLLER, OPERATIONAL, REALTIME)
+        peer.bind_as_controller(REALTIME)
         seq, _ = _stream(peer, 0.4, 0)
         last = seq - 1
         time.sleep(0.1)  # silence: > 3 periods
@@ -204,6 +213,8 @@ def _feedback(peer: Peer) -> None:
 
 
 def _play_emulator(peer: Peer, duration: float, feedback: bool = True) -> None:
+    if peer.peer_nonce is None:
+        peer.bind_as_emulator(OPERATIONAL, REALTIME)
     end = time.monotonic() + duration
     next_hb = 0.0
     while time.monotonic() < end:
@@ -284,8 +295,12 @@ def test_controller_peer_restart_is_not_resumed(procs, hil_bus, tmp_path):
     try:
         _play_emulator(peer, 0.3)
         ctl.wait_event("state", new="operational", timeout=10)
-        peer.restart(0xBBBB0002)  # a new emulator process: new nonce, counters from 0
-        _play_emulator(peer, 0.5)
+        peer.restart(0xBBBB0002)  # a new emulator process: new nonce, counters from 0, unbound
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)
+            _feedback(peer)  # unbound feedback: not believed
+            peer.drain(TS)
     finally:
         peer.close()
     assert ctl.wait(30) == 3, ctl.stderr()
@@ -295,38 +310,51 @@ def test_controller_peer_restart_is_not_resumed(procs, hil_bus, tmp_path):
     _assert_zero_commands_at_end(ctl)
 
 
-def test_controller_faults_on_a_restarted_emulators_first_heartbeat(procs, hil_bus, tmp_path):
+def test_restarted_emulators_first_heartbeat_names_the_fault(procs, hil_bus, tmp_path):
     """A restarted emulator's first heartbeat carries a new nonce with its counter from 0, out
-    of sequence for the receiver: the E2E check rejects it, yet the controller must fault on it
-    (peer_restarted) at once, not one frame later. The test sends that one heartbeat and
-    nothing else of the new session (no feedback, watchdog 100 s): without the hook for
-    out-of-sequence frames (ControllerNode.on_out_of_sequence) no fault would follow."""
-    cfg = bus_overlay(tmp_path / "bus.yaml", startup_timeout=scaled(60.0), watchdog_periods=100_000)
-    ctl = procs.start("controller", hil_bus, tmp_path / "controller", "realtime", 1, configs=[cfg],
-                      duration=30)
-    ctl.wait_event("state", new="pre_operational", timeout=60)
-    peer = Peer(hil_bus, CTL_RX, nonce=0xAAAA0001)
-    try:
-        _play_emulator(peer, 0.3)
-        ctl.wait_event("state", new="operational", timeout=10)
-        # the old session's last heartbeat counter c must make 0 out of sequence: a gap of
-        # 1 or 2 (c = 13, 14) would be accepted as frames lost in between
-        while (peer.hb_seq - 1) % 15 in (13, 14):
-            peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)
-        peer.drain(0.05)
-        peer.restart(0xBBBB0002)
-        t_restart = time.time()
-        peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)  # counter 0, new nonce
-        fault = ctl.wait_event("state", timeout=10, new="fault")
-    finally:
-        peer.close()
-    assert fault["reason"] == "peer_restarted" and fault["detail"] == 0xBBBB0002, fault
-    assert "out of sequence" in fault.get("why", ""), fault
-    assert ctl.wait(30) == 3, ctl.stderr()
-    _assert_emcy(ctl, EMCY_CONTROLLER, "peer_restarted")
-    _assert_zero_commands_at_end(ctl)
-    print(f"\nrestarted emulator: controller fault {1e3 * (fault['t'] - t_restart):.1f} ms after its "
-          "first (out-of-sequence) heartbeat")
+    of sequence for the receiver: the E2E check rejects it, yet the controller must note that
+    nonce (ControllerNode.on_out_of_sequence), so that when the bound session's feedback stops
+    the watchdog FAULT says peer_restarted, naming the new emulator. The test sends that one
+    heartbeat and nothing else of the new session: without the hook the fault would be a plain
+    feedback_timeout. (A try where the load starved the controller past its watchdog before the
+    restart is repeated, and said.)"""
+    wd = 300  # periods: the bound session's feedback must not look stopped before the restart
+    notes = []
+    for attempt in range(3):
+        out = tmp_path / f"try{attempt}"
+        cfg = bus_overlay(tmp_path / f"bus{attempt}.yaml", startup_timeout=scaled(60.0), watchdog_periods=wd)
+        ctl = procs.start("controller", hil_bus, out / "controller", "realtime", 1, configs=[cfg],
+                          duration=30)
+        ctl.wait_event("state", new="pre_operational", timeout=60)
+        peer = Peer(hil_bus, CTL_RX, nonce=0xAAAA0001)
+        try:
+            _play_emulator(peer, 0.3)
+            ctl.wait_event("state", new="operational", timeout=10)
+            # the old session's last heartbeat has counter 7, so the new session's 0 is a gap
+            # of 8: out of sequence (a gap of 1 or 2, max_delta_counter, would pass as lost frames)
+            while peer.proto._tx_counter[HEARTBEAT_EMULATOR] != 7:
+                peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)
+                _feedback(peer)
+                peer.drain(TS)
+            _play_emulator(peer, 0.05)  # feedback only (the next heartbeat is due in 100 ms)
+            peer.restart(0xBBBB0002)
+            t_restart = time.time()
+            peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)  # counter 0 after 7: rejected
+            peer.drain(wd * TS + 0.5)  # no feedback of the bound session any more
+        finally:
+            peer.close()
+        assert ctl.wait(30) == 3, ctl.stderr()
+        fault = _fault_event(ctl)
+        if fault["t"] < t_restart:
+            notes.append(f"try {attempt}: the watchdog tripped before the restart ({fault.get('why')})")
+            continue
+        assert fault["reason"] == "peer_restarted" and fault["detail"] == 0xBBBB0002, fault
+        _assert_emcy(ctl, EMCY_CONTROLLER, "peer_restarted")
+        _assert_zero_commands_at_end(ctl)
+        print(f"\nrestarted emulator: controller fault {1e3 * (fault['t'] - t_restart):.1f} ms after its "
+              f"first (out-of-sequence) heartbeat (watchdog {wd} periods); " + ("; ".join(notes) or "first try"))
+        return
+    pytest.fail("; ".join(notes))
 
 
 # -- both processes: signals, kills -----------------------------------------------------
@@ -355,7 +383,7 @@ def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
     assert emu.wait(30) == 0, emu.stderr()
     for p, sig in ((ctl, ctl_sig), (emu, emu_sig)):
         s = p.summary()
-        assert s["stop_signal"] == sig and s["state"] == "stopping" and s["fault_reason"] is None
+        assert s["stop_signal"] == sig and s["state"] == "stopped" and s["fault_reason"] is None
         assert p.events()[-1]["event"] == "stop"
         assert len(p.frames()) == s["frames_logged"]
     _assert_zero_commands_at_end(ctl)

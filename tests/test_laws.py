@@ -16,8 +16,12 @@ from fjr_rt.controller import (
     theta_norm,
 )
 from fjr_rt.fuzzy import N_RULES
-from fjr_rt.kinds import KIND_NAMES, kind_code
+from fjr_rt.kinds import kind_code
 from fjr_rt.sim import pack_controller
+
+
+#: the kinds written out independently here (afc_ff has its own tests: tests/test_afc_ff.py)
+LAWS = ("afc", "cascade_pd", "fbl")
 
 
 def _mu_n(x):
@@ -102,17 +106,17 @@ def _compare(c: ControllerConfig, n: int = 40, seed: int = 1):
                 assert theta_norm(st, j) == pytest.approx(float(np.linalg.norm(laws[j].Theta)), rel=1e-9)
 
 
-@pytest.mark.parametrize("kind", KIND_NAMES)
+@pytest.mark.parametrize("kind", LAWS)
 def test_law_matches_independent_step(kind):
     _compare(_config(kind))
 
 
-@pytest.mark.parametrize("kind", KIND_NAMES)
+@pytest.mark.parametrize("kind", LAWS)
 def test_law_with_both_derivative_filters(kind):
     _compare(_config(kind, derivative_cutoff_hz=30.0, inner_derivative_cutoff_hz=80.0), seed=2)
 
 
-@pytest.mark.parametrize("kind", KIND_NAMES)
+@pytest.mark.parametrize("kind", LAWS)
 def test_law_saturates(kind):
     _compare(_config(kind, u_max=0.05, gains=Gains(kp=30.0, kd=3.0, ki=5.0)), seed=3)
 
