@@ -190,3 +190,11 @@ def test_bound_encoder_rejected_by_unbound_and_other_sessions():
     rx_same = Receiver(a, names=[CMD], session_names=SESSION_SET)
     rx_same.bind(NC, NE)
     assert rx_same.receive_raw(a.frame_id(CMD), frame)[0] == CMD
+
+
+def test_keygen_cli(tmp_path, capsys):
+    from fjr_rt.protocol.secoc import main
+
+    assert main([str(tmp_path / "k")]) == 0
+    assert len(load_key(tmp_path / "k")) == 32 and "0600" in capsys.readouterr().out
+    assert main([str(tmp_path / "k")]) == 2  # never overwrites

@@ -96,29 +96,31 @@ def _attack(tmp_path_factory, auth: bool):
     procs = Procs()
     rogue = None
     try:
-        emu, ctl, ccfg = _pair(procs, bus, tmp, auth)
+        # the controller runs until the SIGTERM below (a loaded machine may take long)
+        emu, ctl, ccfg = _pair(procs, bus, tmp, auth, duration=300)
         rogue = Rogue(fd_kwargs(bus))
         # a second, honest controller (same key, if any) started by mistake on the same bus
         second = procs.start("controller", bus, tmp / "second", "realtime", 1, configs=ccfg,
                              duration=5)
         time.sleep(0.3)
-        notes = {"naive_cmd": rogue.cmd_flood(0.5)}
-        notes["sniffing_cmd"] = rogue.cmd_flood(0.5, sniff=True)
-        notes["spoofed_fb"] = rogue.spoof_feedback(0.5)
+        print(f"\nattacks on {bus.interface}:{bus.channel} ({'with a key' if auth else 'session binding only'})")
+        notes = {"naive_cmd": rogue.cmd_flood(scaled(0.5))}
+        notes["sniffing_cmd"] = rogue.cmd_flood(scaled(0.5), sniff=True)
+        notes["spoofed_fb"] = rogue.spoof_feedback(scaled(0.5))
         rogue.spoof_heartbeats(3)
         recorded = _authentic(rogue.recorded())
         if auth:  # replay of this session's authentic frames, every ID
             ids = {m.arbitration_id for m in recorded}
-            notes["replay_same"] = rogue.replay(recorded, ids, 0.5)
-        second.wait(timeout=60)
+            notes["replay_same"] = rogue.replay(recorded, ids, scaled(0.5))
+        second.wait(timeout=120)
         time.sleep(0.2)
         assert ctl.alive(), ctl.stderr()
         # take-over after SIGTERM: the drive is disabled and latches; the rogue re-enables
         ctl.signal(signal.SIGTERM)
         assert ctl.wait(30) == 0, ctl.stderr()
-        notes["sigterm_bound"] = rogue.reenable_sequence(0.5)  # session not yet released
+        notes["sigterm_bound"] = rogue.reenable_sequence(scaled(0.5))  # session not yet released
         emu.wait_event("session_released", timeout=10 + SESSION_TIMEOUT)
-        notes["sigterm_released"] = rogue.reenable_sequence(0.5)
+        notes["sigterm_released"] = rogue.reenable_sequence(scaled(0.5))
         time.sleep(0.1)
         emu.signal(signal.SIGTERM)
         assert emu.wait(30) == 0, emu.stderr()
@@ -239,16 +241,16 @@ def test_takeover_after_kill_never_applied(mode, request, procs, hil_bus, tmp_pa
     try:
         time.sleep(0.3)
         if auth:  # an earlier session's authentic frames, every ID, into the running pair
-            n0 = rogue.replay(earlier, {m.arbitration_id for m in earlier}, 0.5)
+            n0 = rogue.replay(earlier, {m.arbitration_id for m in earlier}, scaled(0.5))
             assert n0 > 100 and ctl.alive()
         ctl.signal(signal.SIGKILL)
         ctl.popen.wait()
         emu.wait_event("drive_latched", timeout=10, reason="command_timeout")
-        n1 = rogue.reenable_sequence(0.5)
+        n1 = rogue.reenable_sequence(scaled(0.5))
         emu.wait_event("session_released", timeout=10 + SESSION_TIMEOUT)
-        n2 = rogue.reenable_sequence(0.5)
+        n2 = rogue.reenable_sequence(scaled(0.5))
         rogue.spoof_heartbeats(3)  # a rogue claiming the released drive without the binding
-        n3 = rogue.reenable_sequence(0.3)
+        n3 = rogue.reenable_sequence(scaled(0.3))
     finally:
         rogue.close()
     emu.signal(signal.SIGTERM)
@@ -271,9 +273,9 @@ def test_no_controller_start_never_starts_the_plant(mode, procs, hil_bus, tmp_pa
     emu.wait_event("state", new="pre_operational", timeout=60)
     rogue = Rogue(fd_kwargs(hil_bus))
     try:
-        n = rogue.reenable_sequence(0.5)
+        n = rogue.reenable_sequence(scaled(0.5))
         rogue.spoof_heartbeats(3)
-        n += rogue.reenable_sequence(0.3)
+        n += rogue.reenable_sequence(scaled(0.3))
     finally:
         rogue.close()
     emu.signal(signal.SIGTERM)

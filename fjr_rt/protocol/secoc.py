@@ -184,3 +184,25 @@ class Authenticator:
             self._win_reported = True
             return self._win_count
         return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m fjr_rt.protocol.secoc PATH``: write a new random 32-byte key file (0600)."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m fjr_rt.protocol.secoc",
+                                 description="Create a new key file for bus.auth_key_file (mode 0600).")
+    ap.add_argument("path", help="key file to create (never overwritten)")
+    args = ap.parse_args(argv)
+    try:
+        p = write_key(args.path)
+    except OSError as exc:
+        print(f"{ap.prog}: {args.path}: {exc.strerror}", file=sys.stderr)
+        return 2
+    print(f"new key in {p} (mode 0600); copy it to the other node over a private channel")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

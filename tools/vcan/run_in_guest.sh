@@ -112,7 +112,8 @@ mount -t devpts -o newinstance,ptmxmode=0666 devpts /dev/pts 2>/dev/null || true
 [ -e /dev/ptmx ] || ln -s pts/ptmx /dev/ptmx
 hostname fjr-vcan-guest 2>/dev/null || true
 ip link set lo up || true
-if ! { ip link add dev vcan0 type vcan && ip link set up vcan0; }; then
+# mtu 72: CAN FD frames (authenticated framing, bus.auth_key_file)
+if ! { ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set up vcan0; }; then
     say "FATAL: could not create vcan0"
     finish 125
 fi

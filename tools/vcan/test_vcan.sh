@@ -2,7 +2,7 @@
 # The SocketCAN test tier (`make test-vcan`): pytest tests/vcan on a real vcan0.
 #
 #  - If vcan0 is usable on this host (a Linux box where
-#      sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set up vcan0
+#      sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set vcan0 mtu 72; sudo ip link set up vcan0
 #    was run), the tier runs directly here.
 #  - Otherwise it prepares (cached) and boots a QEMU guest that has vcan0 and
 #    runs the tier there, with this checkout and its .venv seen through 9p.
@@ -46,7 +46,7 @@ fi
 
 if [ "$(uname -s)" != Linux ] || [ "$(id -u)" != 0 ]; then
     echo "test_vcan: $CHANNEL is not usable here and the QEMU guest needs root on Linux." >&2
-    echo "  On a Linux box: sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set up vcan0" >&2
+    echo "  On a Linux box: sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set vcan0 mtu 72; sudo ip link set up vcan0" >&2
     exit 2
 fi
 
