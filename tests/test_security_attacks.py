@@ -153,12 +153,16 @@ def test_rogue_cmd_naive_and_sniffing_never_applied(attacked_pair):
     assert _applied_rogue_rows(a.emu) == 0
     rej = _rejected(a.emu, a.auth, "foreign_session", "unbound")
     assert rej > 0.5 * (a.notes["naive_cmd"] + a.notes["sniffing_cmd"]), a.emu.summary()["frames_received"]
-    # the real controller was not starved: it ran to its stop, drive never latched meanwhile
+    # the real controller was not starved: it ran to its stop, and no rogue frame touched the
+    # emulator's counter state for CMD (a sniffed c+1 would make the real one REPEATED)
     s = a.ctl.summary()
     assert s["stop_signal"] == "SIGTERM" and s["fault_reason"] is None
-    lat = [e for e in a.emu.events() if e["event"] == "drive_latched"]
-    stop_t = a.ctl.event("state", new="stopping")["t"]
-    assert all(e["t"] >= stop_t for e in lat), lat
+    by_id = a.emu.summary()["frames_received"]["by_id"]
+    cmd = by_id[f"{a.rogue.proto.frame_id(CMD):#05x}"]
+    assert cmd.get("REPEATED", 0) == 0 and cmd.get("WRONG_SEQUENCE", 0) == 0, cmd
+    # (a latch on a loaded machine, command_timeout, is re-enabled by the bound controller)
+    assert all(e.get("reason") == "command_timeout"
+               for e in a.emu.events() if e["event"] == "drive_latched")
 
 
 def test_spoofed_feedback_never_believed(attacked_pair):
@@ -201,7 +205,10 @@ def test_takeover_after_sigterm_never_applied(attacked_pair):
     a = attacked_pair
     assert a.notes["sigterm_bound"] > 100 and a.notes["sigterm_released"] > 100
     assert _applied_rogue_rows(a.emu) == 0
-    assert a.emu.event("drive_reenabled") is None
+    stop_t = a.ctl.event("state", new="stopping")["t"]
+    # re-enables happen only while the bound controller runs (its reenable policy after a
+    # latch on a loaded machine), never after it stopped
+    assert not [e for e in a.emu.events() if e["event"] == "drive_reenabled" and e["t"] > stop_t]
     assert _rejected(a.emu, a.auth, "unbound") > 100
 
 
@@ -243,7 +250,7 @@ def test_takeover_after_kill_never_applied(mode, request, procs, hil_bus, tmp_pa
         if auth:  # an earlier session's authentic frames, every ID, into the running pair
             n0 = rogue.replay(earlier, {m.arbitration_id for m in earlier}, scaled(0.5))
             assert n0 > 100 and ctl.alive()
-        ctl.signal(signal.SIGKILL)
+        t_kill = ctl.signal(signal.SIGKILL)
         ctl.popen.wait()
         emu.wait_event("drive_latched", timeout=10, reason="command_timeout")
         n1 = rogue.reenable_sequence(scaled(0.5))
@@ -257,7 +264,7 @@ def test_takeover_after_kill_never_applied(mode, request, procs, hil_bus, tmp_pa
     assert emu.wait(30) == 0, emu.stderr()
     assert min(n1, n2, n3) > 100
     assert _applied_rogue_rows(emu) == 0
-    assert emu.event("drive_reenabled") is None
+    assert not [e for e in emu.events() if e["event"] == "drive_reenabled" and e["t"] > t_kill]
     errs = emu.summary()["frames_received"]["errors"]
     if auth:
         assert errs.get("auth", 0) >= 0.9 * rogue.sent_to(EMU_RX), errs
@@ -302,3 +309,31 @@ def test_key_never_in_a_record(attacked_auth):
             assert not any(n in data for n in needles), f
     assert checked >= 12  # 3 processes x (frames, trace, events, summary) + stderr logs
     assert attacked_auth.emu.event("auth")["key_file"] == str(key_file)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_rogue_feedback_resets_no_watchdog(mode, procs, hil_bus, tmp_path):
+    """SIGKILL the emulator while a rogue floods feedback (sniffed counters): the controller's
+    feedback watchdog trips all the same (no rejected frame counts as fresh)."""
+    auth = mode == "auth"
+    ecfg, ccfg = _configs(tmp_path, auth)
+    ccfg = [*ccfg, bus_overlay(tmp_path / "wd.yaml", watchdog_periods=1000, startup_timeout=scaled(60.0))]
+    emu = procs.start("emulator", hil_bus, tmp_path / "emulator", "realtime", 1, configs=ecfg)
+    emu.wait_event("state", new="pre_operational", timeout=60)
+    ctl = procs.start("controller", hil_bus, tmp_path / "controller", "realtime", 1, configs=ccfg,
+                      duration=300)
+    emu.wait_event("run_started", timeout=60)
+    rogue = Rogue(fd_kwargs(hil_bus))
+    try:
+        time.sleep(0.3)
+        assert ctl.alive(), ctl.stderr()
+        emu.signal(signal.SIGKILL)
+        emu.popen.wait()
+        n = rogue.spoof_feedback(scaled(3.0))
+    finally:
+        rogue.close()
+    assert ctl.wait(60) == 3, ctl.stderr()
+    assert n > 500
+    s = ctl.summary()
+    assert s["fault_reason"] == "feedback_timeout", s["fault_reason"]
+    assert _rejected(ctl, auth, "foreign_session") > 0.5 * n
