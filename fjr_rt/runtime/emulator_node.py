@@ -291,7 +291,8 @@ class EmulatorNode(BusNode):
                 return
             self.check_session(t)
             self.heartbeat(t)
-            self.publish()
+            if self.session is not None:  # unbound feedback could be accepted by nobody
+                self.publish()
             self.rec.maybe_flush()
             self.pump(grid.deadline)
             grid.advance(now())
