@@ -13,6 +13,20 @@ Adaptive fuzzy controller ("afc"), per joint, decentralized:
     u = sat(Theta . xi(e, de) + Kb_nom e, +-u_max)
     Theta_{k+1} = Theta_k + Ts gamma1 e_k xi_k / Kb_nom      (forward Euler)
 At the first step there is no previous sample: the differences are taken as zero.
+
+Adaptive fuzzy controller with reference feed-forward ("afc_ff", ours, beyond the paper):
+the same fuzzy inner loop, with
+    I_k = I_{k-1} + Ts E_k, frozen while the previous command was saturated and E pushes
+          further into that limit (conditional integration, anti-windup)
+    theta_md = (theta_d + kp E + kd dE + ki I) / r_nom       (link-unit gains, rotor radians)
+    Theta_{k+1} = P_box(Theta_k + Ts (gamma1 e_k xi_k / Kb_nom - leak Theta_k))
+where leak (1/s) is the sigma-modification and P_box clips every entry to [-box, box] V
+(box = 0: no projection). An optional slew-rate limit bounds |u_k - u_{k-1}| <= slew Ts.
+Optional gravity feed-forward (nominal model): theta_md += g(theta_d) / (K r_nom), the static
+spring deflection the reference needs (what the integrator would otherwise build up).
+
+Every kind: with ``C_DELAY`` = 1 the command computed at period k is sent at k + 1 (one
+extra period of transport latency, what the real-time loop adds; the robust cost uses it).
 """
 
 from __future__ import annotations
@@ -28,14 +42,18 @@ from .fuzzy import N_RULES, firing_strengths
 from .kinds import (  # noqa: F401
     C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
     C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, KIND_AFC, KIND_CASCADE_PD,
-    KIND_FBL, N_CONTROLLER_PARAMS,
+    KIND_FBL, N_CONTROLLER_PARAMS, KIND_AFC_FF, C_DELAY, C_GEAR_NOM, C_LEAK, C_THETA_BOX,
+    C_SLEW, C_ANTI_WINDUP, C_GRAV_A, C_GRAV_B, C_K_NOM1, C_K_NOM2, C_GRAV_FF,
 )
 
 # ---- state layout, per joint row -----------------------------------------------------
 S_E_PREV, S_SMALL_E_PREV, S_INTEGRAL, S_DE_FILT, S_SMALL_DE_FILT, S_STARTED = range(6)
 S_IA_PREV, S_THETA_MD_PREV = 6, 7
 S_THETA = 8  # nine adaptive parameters
-N_STATE_COLS = S_THETA + N_RULES
+S_U_PREV = S_THETA + N_RULES  # last command computed (slew limit), V
+S_U_PEND = S_U_PREV + 1  # command waiting one period (C_DELAY = 1), V
+S_SAT_DIR = S_U_PREV + 2  # -1 / 0 / +1: the last command sat at -u_max / inside / +u_max
+N_STATE_COLS = S_SAT_DIR + 1
 
 # ---- diagnostics layout, per joint row: E, e, de, theta_md, xi[9] ----------------------
 D_E, D_SMALL_E, D_SMALL_DE, D_THETA_MD, D_XI = range(5)
@@ -71,6 +89,35 @@ def _outer_pid(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndar
     st[j, S_E_PREV] = err
     st[j, S_INTEGRAL] += ts * err
     return cp[C_KP] * err + cp[C_KD] * d_err + cp[C_KI] * st[j, S_INTEGRAL]
+
+
+@cached_njit
+def _outer_ff(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndarray) -> float:
+    """afc_ff outer loop: theta_md = (theta_d + kp E + kd dE + ki I) / r_nom, anti-windup on I."""
+    ts = cp[C_TS]
+    err = theta_d - theta
+    if st[j, S_STARTED] == 0.0:
+        d_raw = 0.0
+    else:
+        d_raw = (err - st[j, S_E_PREV]) / ts
+    a = cp[C_ALPHA_OUTER]
+    d_err = a * st[j, S_DE_FILT] + (1.0 - a) * d_raw
+    st[j, S_DE_FILT] = d_err
+    st[j, S_E_PREV] = err
+    sat = st[j, S_SAT_DIR]
+    # a positive E asks for more rotor angle, i.e. more positive voltage
+    if cp[C_ANTI_WINDUP] == 0.0 or sat == 0.0 or sat * err < 0.0:
+        st[j, S_INTEGRAL] += ts * err
+    return (theta_d + cp[C_KP] * err + cp[C_KD] * d_err + cp[C_KI] * st[j, S_INTEGRAL]) / cp[C_GEAR_NOM]
+
+
+@cached_njit
+def gravity_deflection(j: int, theta_d: np.ndarray, cp: np.ndarray) -> float:
+    """Nominal static spring deflection g_j(theta_d) / K_j of joint j (link rad)."""
+    c12 = math.cos(theta_d[0] + theta_d[1])
+    if j == 0:
+        return (cp[C_GRAV_A] * c12 + cp[C_GRAV_B] * math.cos(theta_d[0])) / cp[C_K_NOM1]
+    return cp[C_GRAV_A] * c12 / cp[C_K_NOM2]
 
 
 @cached_njit
@@ -111,9 +158,41 @@ def controller_step_inplace(
     for j in range(2):
         started = st[j, S_STARTED]
         theta_md_prev = st[j, S_THETA_MD_PREV]
-        theta_md = _outer_pid(j, theta_d[j], theta[j], cp, st)
+        if kind == KIND_AFC_FF:
+            theta_md = _outer_ff(j, theta_d[j], theta[j], cp, st)
+            if cp[C_GRAV_FF] != 0.0:
+                theta_md += gravity_deflection(j, theta_d, cp) / cp[C_GEAR_NOM]
+        else:
+            theta_md = _outer_pid(j, theta_d[j], theta[j], cp, st)
         e, de = _inner_error(j, theta_md, theta_m[j], cp, st)
-        if kind == KIND_AFC:
+        if kind == KIND_AFC_FF:
+            xi = diag[j, D_XI:]
+            firing_strengths(e, de, cp[C_SIGMA], xi)
+            u_d = 0.0
+            for k in range(N_RULES):
+                u_d += st[j, S_THETA + k] * xi[k]
+            u = u_d + kb * e
+            slew = cp[C_SLEW]
+            if slew > 0.0 and started != 0.0:
+                du_max = slew * ts
+                u_prev = st[j, S_U_PREV]
+                if u > u_prev + du_max:
+                    u = u_prev + du_max
+                elif u < u_prev - du_max:
+                    u = u_prev - du_max
+            u = _saturate(u, umax)
+            gain = ts * cp[C_GAMMA1] * e / kb
+            leak = ts * cp[C_LEAK]
+            box = cp[C_THETA_BOX]
+            for k in range(N_RULES):
+                th = st[j, S_THETA + k] + gain * xi[k] - leak * st[j, S_THETA + k]
+                if box > 0.0:
+                    if th > box:
+                        th = box
+                    elif th < -box:
+                        th = -box
+                st[j, S_THETA + k] = th
+        elif kind == KIND_AFC:
             xi = diag[j, D_XI:]
             firing_strengths(e, de, cp[C_SIGMA], xi)
             u_d = 0.0
@@ -139,6 +218,17 @@ def controller_step_inplace(
         st[j, S_IA_PREV] = ia[j]
         st[j, S_THETA_MD_PREV] = theta_md
         st[j, S_STARTED] = 1.0
+        st[j, S_U_PREV] = u
+        if u >= umax:
+            st[j, S_SAT_DIR] = 1.0
+        elif u <= -umax:
+            st[j, S_SAT_DIR] = -1.0
+        else:
+            st[j, S_SAT_DIR] = 0.0
+        if cp[C_DELAY] > 0.0:
+            u_now = st[j, S_U_PEND]
+            st[j, S_U_PEND] = u
+            u = u_now
         u_out[j] = u
         diag[j, D_E] = theta_d[j] - theta[j]
         diag[j, D_SMALL_E] = e

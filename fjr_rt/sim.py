@@ -30,7 +30,7 @@ from .controller import (
 )
 from .kinds import (
     C_ALPHA_INNER, C_ALPHA_OUTER, C_KD, C_KI, C_KP, C_TS, C_UMAX, N_CONTROLLER_PARAMS, PARAMS,
-    kind_code,
+    kind_code, C_ANTI_WINDUP, C_DELAY, C_GRAV_FF, C_GRAV_A, C_GRAV_B, C_K_NOM1, C_K_NOM2,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -67,6 +67,15 @@ def pack_controller(cfg: Config) -> np.ndarray:
             cp[param.index] = value
     cp[C_ALPHA_OUTER] = lowpass_coefficient(c.derivative_cutoff_hz, c.ts)
     cp[C_ALPHA_INNER] = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
+    cp[C_DELAY] = float(cfg.simulation.command_delay)
+    cp[C_ANTI_WINDUP] = 1.0 if c.anti_windup else 0.0
+    cp[C_GRAV_FF] = 1.0 if c.gravity_feedforward else 0.0
+    # the controller's model for the gravity feed-forward: the configured plant *before*
+    # ``scale`` (the nominal plant; case 3 and the Monte Carlo perturb only the true plant)
+    links = cfg.plant.links
+    cp[C_GRAV_A] = links.m2 * links.l2 * links.g
+    cp[C_GRAV_B] = (links.m1 + links.m2) * links.l1 * links.g
+    cp[C_K_NOM1], cp[C_K_NOM2] = cfg.plant.motor.K
     return cp
 
 

@@ -114,6 +114,13 @@ TABLE = [
     ("sim-deep-block", "fjr-sim", ["--config", "{file:deep_block}"], 2, "nested deeper"),
     ("sim-missing", "fjr-sim", ["--config", "{tmp}/missing.yaml"], 2, "cannot read"),
     ("tune-directory", "fjr-tune", ["--config", "{tmp}"], 2, "cannot read"),
+    # a bus that cannot be opened: one line with what to do instead
+    ("controller-no-socketcan", "fjr-controller", ["-i", "socketcan", "-c", "fjrnone0"], 2,
+     "-i udp_multicast -c"),
+    ("controller-bitrate", "fjr-controller", ["-b", "0"], 2, "--bitrate"),
+    ("emulator-port", "fjr-emulator", ["-i", "udp_multicast", "-c", "239.255.0.1", "--bus-kwargs",
+                                       "port=70000"], 2, "--bus-kwargs port"),
+    ("emulator-no-socketcan", "fjr-emulator", ["-i", "socketcan", "-c", "fjrnone0"], 2, "fjr-hil"),
 ]
 
 # rows that used to hang or flood stderr, run as real processes under a hang guard
@@ -299,6 +306,22 @@ def test_internal_error_is_one_line_with_the_traceback_in_the_run_directory(tmp_
     assert str(tb) in err[0] and "Traceback" in tb.read_text() and "simulated bug" in tb.read_text()
 
 
+def test_startup_timeout_says_why_on_the_console(tmp_path, capsys):
+    """A controller alone: FAULT startup_timeout, with the reason and a hint on stderr (not
+    only in events.jsonl); the summary's state is fault, exit 3."""
+    from fjr_rt.cli.controller import main
+
+    cfg = tmp_path / "short.yaml"
+    cfg.write_text("bus: {startup_timeout: 0.2}\n")
+    status = main([*BUS, "--config", str(cfg), "--out", str(tmp_path / "ctl")])
+    err = capsys.readouterr().err
+    assert status == 3
+    line = [ln for ln in err.splitlines() if "FAULT" in ln]
+    assert len(line) == 1 and "startup_timeout (no emulator heartbeat within bus.startup_timeout" in line[0]
+    assert "same bus" in line[0]
+    assert "received nothing" in err  # not an empty 'received ' counter list
+
+
 def test_pump_never_waits_longer_than_poll_max():
     """A stop request is seen within POLL_MAX whatever the control period: every receive in
     pump() waits at most POLL_MAX, and pump() returns at once when a stop was requested."""
@@ -352,3 +375,28 @@ def test_sigterm_stops_a_realtime_process_with_a_long_period(role, tmp_path, con
           f"(load average {os.getloadavg()[0]:.1f})")
     assert status in (0, 3), p.stderr.read()
     assert (out / "summary.json").exists()
+
+
+def test_sigterm_stops_fjr_tune_during_an_evaluation(tmp_path, console_script, subprocess_env):
+    """A signal is handled between bytecodes, i.e. after the evaluation batch in progress: the
+    watcher thread ends the process promptly instead, with every finished trial kept in
+    results.json (valid JSON) and one line saying so. Time printed, not asserted."""
+    import json
+
+    out = tmp_path / "tune"
+    p = subprocess.Popen([console_script("fjr-tune"), "--algo", "pso", "--trials", "50", "--iterations", "5",
+                          "--horizon", "20", "--quiet", "--out", str(out)],
+                         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=subprocess_env)
+    started = p.stderr.readline()
+    assert started.startswith("fjr-tune: PSO x 50 trials"), started
+    time.sleep(8.0)  # kernels compiled or loaded, a trial under way
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    status = p.wait(timeout=120)
+    took = time.monotonic() - t0
+    rest = [ln for ln in p.stderr.read().splitlines() if ln.strip()]
+    print(f"fjr-tune: exit {status} {took * 1e3:.0f} ms after SIGTERM (load average {os.getloadavg()[0]:.1f}): {rest}")
+    assert status == 130 and len(rest) == 1, rest
+    assert "SIGTERM during an evaluation: stopped" in rest[0] or "interrupted" in rest[0], rest
+    if (out / "results.json").exists():
+        json.loads((out / "results.json").read_text())

@@ -84,6 +84,7 @@ class EmulatorNode(BusNode):
         self.steps_done = 0
         self.t_sim = 0.0
         self.started = False
+        self.announce = True  # say on the console when a controller joins
         self._theta = np.zeros(2)
         self._theta_m = np.zeros(2)
         self._ia = np.zeros(2)
@@ -147,8 +148,9 @@ class EmulatorNode(BusNode):
                 self.peer.update(nonce, values[i_state], values[i_mode], t)
                 self.disable_seen = False  # a re-enable must come wholly from this session
                 self.rx.reset()
-                print(f"fjr-emulator: controller {nonce:08x} joined (session bound)",
-                      file=sys.stderr, flush=True)
+                if self.announce:
+                    print(f"fjr-emulator: controller {nonce:08x} joined (session bound)",
+                          file=sys.stderr, flush=True)
                 self.bind_session(nonce, self.nonce)
                 self.hb_peer = nonce
                 self.heartbeat(now(), force=True)  # confirm at once
