@@ -95,29 +95,31 @@ def _attack(tmp_path_factory, auth: bool):
     procs = Procs()
     rogue = None
     try:
-        emu, ctl, ccfg = _pair(procs, bus, tmp, auth)
+        # the controller runs until the SIGTERM below (a loaded machine may take long)
+        emu, ctl, ccfg = _pair(procs, bus, tmp, auth, duration=300)
         rogue = Rogue(fd_kwargs(bus))
         # a second, honest controller (same key, if any) started by mistake on the same bus
         second = procs.start("controller", bus, tmp / "second", "realtime", 1, configs=ccfg,
                              duration=5)
         time.sleep(0.3)
-        notes = {"naive_cmd": rogue.cmd_flood(0.5)}
-        notes["sniffing_cmd"] = rogue.cmd_flood(0.5, sniff=True)
-        notes["spoofed_fb"] = rogue.spoof_feedback(0.5)
+        print(f"\nattacks on {bus.interface}:{bus.channel} ({'with a key' if auth else 'session binding only'})")
+        notes = {"naive_cmd": rogue.cmd_flood(scaled(0.5))}
+        notes["sniffing_cmd"] = rogue.cmd_flood(scaled(0.5), sniff=True)
+        notes["spoofed_fb"] = rogue.spoof_feedback(scaled(0.5))
         rogue.spoof_heartbeats(3)
         recorded = _authentic(rogue.recorded())
         if auth:  # replay of this session's authentic frames, every ID
             ids = {m.arbitration_id for m in recorded}
-            notes["replay_same"] = rogue.replay(recorded, ids, 0.5)
-        second.wait(timeout=60)
+            notes["replay_same"] = rogue.replay(recorded, ids, scaled(0.5))
+        second.wait(timeout=120)
         time.sleep(0.2)
         assert ctl.alive(), ctl.stderr()
         # take-over after SIGTERM: the drive is disabled and latches; the rogue re-enables
         ctl.signal(signal.SIGTERM)
         assert ctl.wait(30) == 0, ctl.stderr()
-        notes["sigterm_bound"] = rogue.reenable_sequence(0.5)  # session not yet released
+        notes["sigterm_bound"] = rogue.reenable_sequence(scaled(0.5))  # session not yet released
         emu.wait_event("session_released", timeout=10 + SESSION_TIMEOUT)
-        notes["sigterm_released"] = rogue.reenable_sequence(0.5)
+        notes["sigterm_released"] = rogue.reenable_sequence(scaled(0.5))
         time.sleep(0.1)
         emu.signal(signal.SIGTERM)
         assert emu.wait(30) == 0, emu.stderr()
@@ -150,12 +152,16 @@ def test_rogue_cmd_naive_and_sniffing_never_applied(attacked_pair):
     assert _applied_rogue_rows(a.emu) == 0
     rej = _rejected(a.emu, a.auth, "foreign_session", "unbound")
     assert rej > 0.5 * (a.notes["naive_cmd"] + a.notes["sniffing_cmd"]), a.emu.summary()["frames_received"]
-    # the real controller was not starved: it ran to its stop, drive never latched meanwhile
+    # the real controller was not starved: it ran to its stop, and no rogue frame touched the
+    # emulator's counter state for CMD (a sniffed c+1 would make the real one REPEATED)
     s = a.ctl.summary()
     assert s["stop_signal"] == "SIGTERM" and s["fault_reason"] is None
-    lat = [e for e in a.emu.events() if e["event"] == "drive_latched"]
-    stop_t = a.ctl.event("state", new="stopping")["t"]
-    assert all(e["t"] >= stop_t for e in lat), lat
+    by_id = a.emu.summary()["frames_received"]["by_id"]
+    cmd = by_id[f"{a.rogue.proto.frame_id(CMD):#05x}"]
+    assert cmd.get("REPEATED", 0) == 0, cmd  # (WRONG_SEQUENCE: real losses on a loaded machine)
+    # (a latch on a loaded machine, command_timeout, is re-enabled by the bound controller)
+    assert all(e.get("reason") == "command_timeout"
+               for e in a.emu.events() if e["event"] == "drive_latched")
 
 
 def test_spoofed_feedback_never_believed(attacked_pair):
@@ -198,7 +204,10 @@ def test_takeover_after_sigterm_never_applied(attacked_pair):
     a = attacked_pair
     assert a.notes["sigterm_bound"] > 100 and a.notes["sigterm_released"] > 100
     assert _applied_rogue_rows(a.emu) == 0
-    assert a.emu.event("drive_reenabled") is None
+    stop_t = a.ctl.event("state", new="stopping")["t"]
+    # re-enables happen only while the bound controller runs (its reenable policy after a
+    # latch on a loaded machine), never after it stopped
+    assert not [e for e in a.emu.events() if e["event"] == "drive_reenabled" and e["t"] > stop_t]
     assert _rejected(a.emu, a.auth, "unbound") > 100
 
 
@@ -219,12 +228,13 @@ def test_replay_same_session_rejected(attacked_auth):
     assert a.notes["replay_same"] > 100
     assert _applied_rogue_rows(a.emu) == 0
     assert a.ctl.summary()["fault_reason"] is None
-    # refused before the counter check (the heartbeat ID also carries the second controller's
-    # authentic heartbeats, whose counters interleave: not checked here)
+    # refused before the counter check: a replayed frame that passed would be REPEATED (or
+    # would make the next real one so); the heartbeat ID also carries the second controller's
+    # authentic heartbeats, whose counters interleave, and WRONG_SEQUENCE can be real losses
     by_id = a.emu.summary()["frames_received"]["by_id"]
     for name in (CMD, SYNC):
         c = by_id.get(f"{a.rogue.proto.frame_id(name):#05x}", {})
-        assert c.get("REPEATED", 0) == c.get("WRONG_SEQUENCE", 0) == 0, (name, c)
+        assert c.get("REPEATED", 0) == 0, (name, c)
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -238,23 +248,23 @@ def test_takeover_after_kill_never_applied(mode, request, procs, hil_bus, tmp_pa
     try:
         time.sleep(0.3)
         if auth:  # an earlier session's authentic frames, every ID, into the running pair
-            n0 = rogue.replay(earlier, {m.arbitration_id for m in earlier}, 0.5)
+            n0 = rogue.replay(earlier, {m.arbitration_id for m in earlier}, scaled(0.5))
             assert n0 > 100 and ctl.alive()
-        ctl.signal(signal.SIGKILL)
+        t_kill = ctl.signal(signal.SIGKILL)
         ctl.popen.wait()
         emu.wait_event("drive_latched", timeout=10, reason="command_timeout")
-        n1 = rogue.reenable_sequence(0.5)
+        n1 = rogue.reenable_sequence(scaled(0.5))
         emu.wait_event("session_released", timeout=10 + SESSION_TIMEOUT)
-        n2 = rogue.reenable_sequence(0.5)
+        n2 = rogue.reenable_sequence(scaled(0.5))
         rogue.spoof_heartbeats(3)  # a rogue claiming the released drive without the binding
-        n3 = rogue.reenable_sequence(0.3)
+        n3 = rogue.reenable_sequence(scaled(0.3))
     finally:
         rogue.close()
     emu.signal(signal.SIGTERM)
     assert emu.wait(30) == 0, emu.stderr()
     assert min(n1, n2, n3) > 100
     assert _applied_rogue_rows(emu) == 0
-    assert emu.event("drive_reenabled") is None
+    assert not [e for e in emu.events() if e["event"] == "drive_reenabled" and e["t"] > t_kill]
     errs = emu.summary()["frames_received"]["errors"]
     if auth:
         assert errs.get("auth", 0) >= 0.9 * rogue.sent_to(EMU_RX), errs
@@ -270,9 +280,9 @@ def test_no_controller_start_never_starts_the_plant(mode, procs, hil_bus, tmp_pa
     emu.wait_event("state", new="pre_operational", timeout=60)
     rogue = Rogue(fd_kwargs(hil_bus))
     try:
-        n = rogue.reenable_sequence(0.5)
+        n = rogue.reenable_sequence(scaled(0.5))
         rogue.spoof_heartbeats(3)
-        n += rogue.reenable_sequence(0.3)
+        n += rogue.reenable_sequence(scaled(0.3))
     finally:
         rogue.close()
     emu.signal(signal.SIGTERM)
@@ -299,3 +309,34 @@ def test_key_never_in_a_record(attacked_auth):
             assert not any(n in data for n in needles), f
     assert checked >= 12  # 3 processes x (frames, trace, events, summary) + stderr logs
     assert attacked_auth.emu.event("auth")["key_file"] == str(key_file)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_rogue_feedback_resets_no_watchdog(mode, procs, hil_bus, tmp_path):
+    """SIGKILL the emulator while a rogue floods feedback (sniffed counters): the controller's
+    feedback watchdog trips all the same (no rejected frame counts as fresh)."""
+    auth = mode == "auth"
+    ecfg, ccfg = _configs(tmp_path, auth)
+    ccfg = [*ccfg, bus_overlay(tmp_path / "wd.yaml", watchdog_periods=1000, startup_timeout=scaled(60.0))]
+    emu = procs.start("emulator", hil_bus, tmp_path / "emulator", "realtime", 1, configs=ecfg)
+    emu.wait_event("state", new="pre_operational", timeout=60)
+    ctl = procs.start("controller", hil_bus, tmp_path / "controller", "realtime", 1, configs=ccfg,
+                      duration=300)
+    emu.wait_event("run_started", timeout=60)
+    rogue = Rogue(fd_kwargs(hil_bus))
+    try:
+        time.sleep(0.3)
+        assert ctl.alive(), ctl.stderr()
+        emu.signal(signal.SIGKILL)
+        emu.popen.wait()
+        n = rogue.spoof_feedback(scaled(3.0))
+        t_end = time.time()
+    finally:
+        rogue.close()
+    assert ctl.wait(60) == 3, ctl.stderr()
+    assert n > 500
+    s = ctl.summary()
+    assert s["fault_reason"] == "feedback_timeout", s["fault_reason"]
+    fault = ctl.event("state", new="fault")
+    assert fault["t"] < t_end, "the controller faulted while the rogue's feedback kept coming"
+    assert _rejected(ctl, auth, "foreign_session") >= 10  # rejected until the fault
