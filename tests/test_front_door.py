@@ -95,3 +95,32 @@ def test_live_monitor_decodes_a_running_pair_with_the_shipped_dbc(tmp_path, cons
     for frame in ("FB_ENC1(", "FB_DRIVE(", "CMD("):
         assert frame in text, text[-2000:]
     assert "rad" in text and " V" in text  # decoded with units, not raw bytes
+
+
+def test_case_figure_titles_say_which_gains_ran():
+    """Case 2 runs the paper's published gains by default: its figure says so (not "PSO gains"),
+    and a run with other gains names them."""
+    import dataclasses
+
+    from fjr_rt.config import load_config
+    from fjr_rt.figures import gains_label
+
+    class Run:  # gains_label reads only the trace's configuration
+        def __init__(self, cfg):
+            self.config = cfg
+
+    cfg = load_config(case=2)
+    assert gains_label(Run(cfg)).startswith("paper's gains kp=408.89 kd=246.98 ki=13.87")
+    ours = dataclasses.replace(cfg, controller=dataclasses.replace(
+        cfg.controller, gains=dataclasses.replace(cfg.controller.gains, kp=282.336)))
+    label = gains_label(Run(ours))
+    assert "paper" not in label and "kp=282.34" in label
+
+
+def test_emulator_alone_says_it_waits_for_a_controller(tmp_path, capsys):
+    from fjr_rt.cli.emulator import main
+
+    status = main(["--interface", "virtual", "--channel", "front-door-alone", "--duration", "0.3",
+                   "--out", str(tmp_path / "emu")])
+    err = capsys.readouterr().err
+    assert status == 0 and "waiting for a controller" in err and "received nothing" in err
