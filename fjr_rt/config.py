@@ -219,6 +219,32 @@ def _expanded_size(root: yaml.Node) -> int:
     return size(root)
 
 
+_QUOTED_OR_COMMENT = re.compile(r"'[^'\n]*'|\"(?:\\.|[^\"\\\n])*\"|(?:^|(?<=\s))#[^\n]*", re.M)
+_BRACKET = re.compile(r"[\[\]{}\n]")
+
+
+def _flow_too_deep(text: str) -> int:
+    """Line of the first flow bracket ([ or {) nested deeper than MAX_YAML_DEPTH, else 0.
+
+    A cheap pre-scan (quoted strings and comments blanked): PyYAML's pure-Python scanner
+    reads a whole flow collection before the composer's depth limit can act, which takes
+    seconds for a file of thousands of brackets."""
+    if text.count("[") + text.count("{") <= MAX_YAML_DEPTH:
+        return 0
+    depth, line = 0, 1
+    for m in _BRACKET.finditer(_QUOTED_OR_COMMENT.sub(lambda q: "\n" * q.group().count("\n"), text)):
+        ch = m.group()
+        if ch == "\n":
+            line += 1
+        elif ch in "[{":
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                return line
+        else:
+            depth = max(depth - 1, 0)
+    return 0
+
+
 def read_yaml(path: str | Path) -> dict:
     """Read one YAML mapping strictly; every problem is a one-line ConfigError naming the file.
 
@@ -237,6 +263,9 @@ def read_yaml(path: str | Path) -> dict:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); is it a YAML file?") from None
+    depth_line = _flow_too_deep(text)
+    if depth_line:
+        raise ConfigError(f"{path}: nested deeper than {MAX_YAML_DEPTH} levels at line {depth_line}")
     try:
         root = yaml.compose(text, Loader=_BoundedLoader)  # noqa: S506 (safe: compose only)
         if root is not None:

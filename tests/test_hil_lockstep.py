@@ -79,6 +79,9 @@ def test_fjr_hil_end_to_end(tmp_path):
                    "frames sent", "bit for bit"):
         assert needle in out, out
     assert "lock-step vs fjr-sim over 1001 cycles" in out, out
+    both = p.stdout + p.stderr  # each process's timing once (fjr-hil prints them; --quiet children)
+    assert both.count("controller cycles") == 1 and both.count("emulator   cycles") == 1, both
+    assert "state stopped" in out and "received nothing" not in out
     assert "authenticated (ephemeral key)" in out, out  # fjr-hil's default
     for role in ("controller", "emulator"):
         for f in ("frames.log", "trace.csv", "events.jsonl", "summary.json"):
