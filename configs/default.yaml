@@ -42,7 +42,7 @@ plant:
   scale: {}                # true-plant factors, parameter name -> factor; range (0, 10]
   initial_state: zero      # zero | equilibrium | 10 state values; range [-1e6, 1e6]
 controller:
-  kind: afc                # afc | cascade_pd | fbl
+  kind: afc                # afc | cascade_pd | fbl | afc_ff
   ts: 0.001                # control period, s; range [1e-5, 1]
   gains:
     kp: 20.0               # rotor rad per link rad; range [0, 1e6]
@@ -59,10 +59,17 @@ controller:
   r_nominal: 1.26          # fbl: nominal armature resistance, ohm; range [0, 1e3]
   l_nominal: 0.001         # fbl: nominal inductance, H; range [0, 10]
   fbl_alpha: 50.0          # fbl: alpha of law (12), 1/s; range [0, 1e6]
+  gear_nominal: 0.01       # afc_ff: nominal gear ratio of the reference feed-forward; range (0, 1]
+  leakage: 0.0             # afc_ff: sigma-modification of the adaptation, 1/s; range [0, 1e3]
+  theta_box: 0.0           # afc_ff: projection box |Theta_l| <= box, V (0 = none); range [0, 1e3]
+  slew_rate: 0.0           # afc_ff: voltage slew-rate limit, V/s (0 = none); range [0, 1e9]
+  anti_windup: true        # afc_ff: conditional integration while the command is saturated
+  gravity_feedforward: false  # afc_ff: add g(theta_d)/(K r) of the nominal plant to theta_md
 simulation:
   duration: 20.0           # s; range (0, 1e5]
   substeps: 2              # RK4 steps per control period; range [1, 1000]
   quantize: true           # sensor and command quantization
+  command_delay: 0         # extra control periods before a command applies; range [0, 1]
   trajectory:              # theta_d(t) = amplitude (1 - cos(pi t / half_period))
     amplitude: [1.0, 1.0]  # rad; range [-1e2, 1e2]
     half_period: 20.0      # s; range (0, 1e5]

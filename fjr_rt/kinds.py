@@ -45,6 +45,7 @@ class Param:
 KIND_AFC = 0
 KIND_CASCADE_PD = 1
 KIND_FBL = 2
+KIND_AFC_FF = 3
 
 KINDS: dict[str, Kind] = {k.name: k for k in (
     Kind("afc", KIND_AFC, ("gamma1",),
@@ -53,6 +54,9 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
          "PD voltage loop on the rotor-angle error"),
     Kind("fbl", KIND_FBL, ("fbl_alpha",),
          "feedback-linearizing law (12) with the nominal motor model"),
+    Kind("afc_ff", KIND_AFC_FF, ("gamma1", "leakage", "theta_box"),
+         "ours: adaptive fuzzy inner loop, link-unit outer PID with reference (and optional gravity) "
+         "feed-forward through the nominal gear, bounded adaptation, anti-windup"),
 )}
 KIND_NAMES: tuple[str, ...] = tuple(KINDS)
 #: config name -> kernel code
@@ -63,7 +67,14 @@ C_TS, C_KP, C_KD, C_KI, C_GAMMA1, C_KB, C_SIGMA, C_UMAX = range(8)
 C_ALPHA_OUTER, C_ALPHA_INNER = 8, 9  # derivative low-pass coefficients exp(-2 pi fc Ts), 0 = raw
 C_INNER_KP, C_INNER_KD = 10, 11  # cascade PD voltage loop gains, V/rad and V s/rad
 C_R_NOM, C_L_NOM, C_FBL_ALPHA = 12, 13, 14  # feedback-linearizing law (12)
-N_CONTROLLER_PARAMS = 16
+C_DELAY = 15  # extra periods of command latency (0 or 1), every kind (from simulation.command_delay)
+# afc_ff: nominal gear ratio, sigma-modification (1/s), projection box (V, 0 = none),
+# slew-rate limit (V/s, 0 = none), anti-windup flag (1 = conditional integration)
+C_GEAR_NOM, C_LEAK, C_THETA_BOX, C_SLEW, C_ANTI_WINDUP = 16, 17, 18, 19, 20
+# afc_ff gravity feed-forward with the nominal model: g1 = A cos(q1 + q2) + B cos q1,
+# g2 = A cos(q1 + q2) (N m), spring stiffness K per joint (derived from the plant section); flag
+C_GRAV_A, C_GRAV_B, C_K_NOM1, C_K_NOM2, C_GRAV_FF = 21, 22, 23, 24, 25
+N_CONTROLLER_PARAMS = 26
 
 PARAMS: tuple[Param, ...] = (
     Param("ts", C_TS, ("ts",), unit="s"),
@@ -81,6 +92,17 @@ PARAMS: tuple[Param, ...] = (
     Param("r_nominal", C_R_NOM, ("r_nominal",), True, "ohm"),
     Param("l_nominal", C_L_NOM, ("l_nominal",), True, "H"),
     Param("fbl_alpha", C_FBL_ALPHA, ("fbl_alpha",), True, "1/s"),
+    Param("command_delay", C_DELAY, None),  # from simulation.command_delay
+    Param("gear_nominal", C_GEAR_NOM, ("gear_nominal",)),
+    Param("leakage", C_LEAK, ("leakage",), True, "1/s"),
+    Param("theta_box", C_THETA_BOX, ("theta_box",), True, "V"),
+    Param("slew_rate", C_SLEW, ("slew_rate",), True, "V/s"),
+    Param("anti_windup", C_ANTI_WINDUP, None),  # 1.0 if controller.anti_windup
+    Param("gravity_a", C_GRAV_A, None),  # m2 l2 g of the nominal plant
+    Param("gravity_b", C_GRAV_B, None),  # (m1 + m2) l1 g of the nominal plant
+    Param("k_nominal1", C_K_NOM1, None),  # K of the nominal plant, joint 1
+    Param("k_nominal2", C_K_NOM2, None),
+    Param("gravity_feedforward", C_GRAV_FF, None),  # 1.0 if controller.gravity_feedforward
 )
 PARAMS_BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
 

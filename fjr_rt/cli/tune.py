@@ -47,7 +47,60 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--report-only", action="store_true",
                     help="rebuild table2.md, figures and best_gains.yaml from results.json in --out")
     ap.add_argument("--quiet", action="store_true", help="no progress display")
+    ap.add_argument("--no-bus-check", action="store_true",
+                    help="skip the final lock-step HIL run of the best gains (default: run it over the "
+                         "tuning horizon and require it to equal the offline run bit for bit)")
+    ap.add_argument("--bus-config", action="append", default=[], metavar="FILE",
+                    help="extra overlay for both HIL processes of the bus check (e.g. "
+                         "configs/bus/tolerant.yaml on a loaded host); repeatable")
+    ap.add_argument("--realtime-check", action="store_true",
+                    help="after the lock-step check, also run the best gains in a real-time HIL run "
+                         "and report its CF beside the offline CF")
     return ap
+
+
+def bus_check(config: str | None, gains: Path, duration: float, out: Path, realtime: bool,
+              bus_configs: list[str] | tuple = ()) -> int:
+    """Run the best gains on the bus: lock-step (must equal the offline run bit for bit), then
+    optionally real-time. Prints one line per run; returns 0, or 1 if the lock-step run differs."""
+    import dataclasses
+
+    from ..config import load_config
+    from ..hil import compare_with_offline, run_hil
+    from ..sim import simulate
+
+    cfg = load_config(config, *bus_configs, gains, case=2)
+    cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
+    tr = simulate(cfg)
+    extra = [a for c in ([config] if config else []) + list(bus_configs) for a in ("--config", str(c))]
+    res = run_hil(2, "lockstep", out / "hil-lockstep", duration, extra_args=extra,
+                  controller_args=["--gains", str(gains)], quiet=True)
+    if not res.ok:
+        print(f"fjr-tune: bus check: lock-step HIL run failed (controller exit {res.controller_status}, "
+              f"emulator exit {res.emulator_status}); record in {res.out}", file=sys.stderr)
+        return 1
+    n, dth, du, dTh = compare_with_offline(res.out, tr)
+    same = dth == du == dTh == 0 and n == len(tr.data)
+    print(f"bus check, lock-step HIL ({' '.join(res.bus_args[:4])}): {n} cycles, offline CF {tr.cost!r}; "
+          f"max |dtheta| {dth:.3g} rad, max |du| {du:.3g} V -> "
+          + ("bit for bit" if same else "DIFFERS from the offline run"))
+    if not same:
+        return 1
+    cf_ls = res.controller.get("metrics", {}).get("cost")
+    if realtime:
+        rt = run_hil(2, "realtime", out / "hil-realtime", duration, extra_args=extra,
+                     controller_args=["--gains", str(gains)], quiet=True)
+        m = rt.controller.get("metrics", {})
+        cf = m.get("cost")
+        if rt.ok and cf is not None:
+            print(f"bus check, real-time HIL: CF {cf:.6g} from the measured angles (lock-step, same "
+                  f"definition: {cf_ls:.6g}; offline {tr.cost:.6g}; real-time vs offline "
+                  f"{100 * (cf / tr.cost - 1):+.1f} %); record in {rt.out}")
+        else:
+            print(f"fjr-tune: bus check: real-time HIL run did not complete (controller exit "
+                  f"{rt.controller_status}); record in {rt.out}", file=sys.stderr)
+            return 1
+    return 0
 
 
 #: how long SIGTERM waits for the graceful stop (reports written) before the process exits
@@ -110,8 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         from ..tuning.report import table2_markdown, write_reports
         from ..tuning.study import (
-            ALGORITHMS, DaskObjective, LocalObjective, Study, StudyError, load_results,
-            study_config,
+            ALGORITHMS, Study, StudyError, load_results, make_objective, study_config,
         )
 
         out = Path(args.out)
@@ -146,18 +198,21 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.cluster:
             try:
-                objective = DaskObjective(cfg, args.cluster)
+                objective = make_objective(cfg, settings, cluster=args.cluster)
             except ImportError as exc:
                 return _err(str(exc))
             where = f"dask scheduler {args.cluster}"
         else:
-            objective = LocalObjective(cfg, args.workers)
+            objective = make_objective(cfg, settings, args.workers)
             where = f"{objective.threads} numba thread(s)"
             if objective.requested > objective.threads:
                 where += f" (asked for {objective.requested}; this machine has {objective.threads})"
         print(f"fjr-tune: {', '.join(a.upper() for a in algos)} x {settings.trials} trials, "
               f"seed {settings.seed}, horizon {cfg.simulation.duration:g} s, "
               f"{settings.pso.particles} particles x {settings.pso.iterations} iterations, "
+              f"cost {settings.cost}"
+              + (f" ({settings.robust.scenarios} scenarios)" if settings.cost == "robust" else "")
+              + ", "
               f"on {where}; out {out}", file=sys.stderr)
 
         graceful = _interrupt_on_signals(study)
@@ -180,6 +235,10 @@ def main(argv: list[str] | None = None) -> int:
                               settings=doc["settings"]))
         print(f"study wall time this session: {study.session_wall:.1f} s")
         print("wrote " + ", ".join(str(p) for p in [study.results_path, *paths]))
+        best = out / "best_gains.yaml"
+        if not args.no_bus_check and best.exists():
+            return bus_check(args.config, best, cfg.simulation.duration, out, args.realtime_check,
+                             args.bus_config)
         return 0
 
     return run_cli("fjr-tune", body, out=lambda: Path(args.out))
