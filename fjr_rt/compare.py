@@ -288,8 +288,12 @@ def write_gains(outcome: TuneOutcome, settings: CompareSettings, path: Path | No
         f"saturated {100 * m['saturation']:.1f} %, mean|du| {m['mean_du']:.3g} V/period.\n"
         f"# Use: fjr-sim --case 2 --gains {path.relative_to(REPO) if path.is_relative_to(REPO) else path}\n"
     )
-    body = yaml.safe_dump(gains_overlay(outcome.kind, outcome.params), sort_keys=False,
-                          default_flow_style=False)
+    overlay = gains_overlay(outcome.kind, outcome.params)
+    spec = settings.controllers.get(outcome.controller)
+    if spec is not None and spec.base is not None:  # a complete overlay: the base's fixed settings too
+        base = {k: v for k, v in read_yaml(spec.base).items() if k in ("controller", "simulation")}
+        overlay = deep_merge(base, overlay)
+    body = yaml.safe_dump(overlay, sort_keys=False, default_flow_style=False)
     path.write_text(header + body)
     return path
 

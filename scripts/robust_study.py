@@ -37,7 +37,7 @@ OUT = REPO / "docs" / "figures" / "robust"
 
 
 def _write_overlay(spec, outcome, settings, path: Path) -> None:
-    data = read_yaml(spec.base) if spec.base else {}
+    data = read_yaml(spec.base) if spec.base else {}  # the same merge as fjr_rt.compare.write_gains
     data = {k: v for k, v in data.items() if k in ("controller", "simulation")}
     data = deep_merge(data, gains_overlay(outcome.kind, outcome.params))
     r = settings.robust

@@ -89,3 +89,27 @@ def test_robust_settings_are_validated():
                      ({"quantile": float("nan")}, "quantile"), ({"nope": 1}, "tuning.robust.nope")):
         with pytest.raises(ConfigError, match=msg):
             parse_robust(bad, "tuning.robust")
+
+
+def test_compare_robust_cost_and_complete_gains_overlay(tmp_path):
+    """fjr-compare's robust cost tunes afc_ff on top of its base file and writes a complete overlay."""
+    from fjr_rt.compare import load_settings, tune_controller, write_gains
+
+    import yaml
+
+    cfg_file = tmp_path / "c.yaml"
+    cfg_file.write_text(yaml.safe_dump({"compare": {
+        "costs": ["robust"], "pso": {"particles": 2, "iterations": 1, "seed": 3},
+        "robust": {"scenarios": 2, "plant_draws": 1}, "gains_dir": str(tmp_path),
+        "controllers": {"ff": {"kind": "afc_ff", "base": "configs/recommended.yaml",
+                               "bounds": {"kp": [0.5, 1.0]}}}}}))
+    settings = load_settings(cfg_file)
+    out = tune_controller(settings.controllers["ff"], "robust", settings, duration=0.2)
+    path = write_gains(out, settings)
+    cfg = load_config(path, case=2)
+    from fjr_rt.config import CONFIG_DIR
+
+    rec = load_config(CONFIG_DIR / "recommended.yaml", case=2)
+    assert cfg.controller.kind == "afc_ff" and cfg.controller.gains.kp == out.params["kp"]
+    assert cfg.controller.theta_box == rec.controller.theta_box  # the base's fixed settings kept
+    assert cfg.controller.gravity_feedforward and 0.5 <= out.params["kp"] <= 1.0
