@@ -114,8 +114,10 @@ def table2_markdown(trials: Sequence[dict], *, horizon: float | None = None,
         s = st[algo]
         g = s["best_gains"]
         lines.append(
-            f"| {ALGO_LABEL[algo]} | {s['best_trial']} | {g['kp']:.4f} | {g['kd']:.4f} "
-            f"| {g['ki']:.4f} | {s['diverged_total']} | {s['wall_time_s_total']:.1f} "
+            # full precision (repr): tuned gains can sit on a cliff of the cost, where rounding
+            # to a few digits changes CF by an order of magnitude
+            f"| {ALGO_LABEL[algo]} | {s['best_trial']} | {g['kp']!r} | {g['kd']!r} "
+            f"| {g['ki']!r} | {s['diverged_total']} | {s['wall_time_s_total']:.1f} "
             f"| {s['wall_time_s_mean']:.2f} | {_f(s['evals_per_s'], '.1f')} |")
     lines.append("")
     return "\n".join(lines)
