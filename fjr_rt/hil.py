@@ -8,6 +8,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from .runtime.busio import vcan_available
+
+#: What fjr-hil forwards to both children (and exits 128 + signal number on).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @dataclass
@@ -25,10 +29,11 @@ class HilResult:
     emulator_status: int
     controller: dict = field(default_factory=dict)
     emulator: dict = field(default_factory=dict)
+    stop_signal: int | None = None  # SIGINT/SIGTERM/SIGHUP that stopped the run (forwarded)
 
     @property
     def ok(self) -> bool:
-        return self.controller_status == 0 and self.emulator_status == 0
+        return self.controller_status == 0 and self.emulator_status == 0 and self.stop_signal is None
 
 
 def default_bus_args(port: int | None = None) -> list[str]:
@@ -62,29 +67,68 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
     ctl_cmd = [sys.executable, "-m", "fjr_rt.cli.controller", *common, "--out", str(out / "controller"),
                *(["--duration", str(duration)] if duration else []), *(controller_args or [])]
     stderr = subprocess.DEVNULL if quiet else None
-    emu = subprocess.Popen(emu_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
+    children: list[subprocess.Popen] = []
+    stop: list[int] = []
+
+    def forward(signum, _frame) -> None:
+        """SIGINT/SIGTERM/SIGHUP to fjr-hil: the same signal to both children (each stops
+        cleanly: zero command, record, summary); then they are waited for as usual."""
+        if not stop:
+            stop.append(signum)
+        for p in children:
+            if p.poll() is None:
+                p.send_signal(signum)
+
+    saved = {}
+    if threading.current_thread() is threading.main_thread():
+        saved = {sig: signal.signal(sig, forward) for sig in STOP_SIGNALS}
     try:
-        time.sleep(0.3)  # let the emulator join the bus before the controller's first frames
-        ctl = subprocess.Popen(ctl_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
-        limit = timeout or (60.0 + 20.0 * (duration or 20.0))
+        emu = subprocess.Popen(emu_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
+        children.append(emu)
+        ctl = None
         try:
-            ctl_status = ctl.wait(timeout=limit)
+            time.sleep(0.3)  # let the emulator join the bus before the controller's first frames
+            if not stop:
+                ctl = subprocess.Popen(ctl_cmd, stdin=subprocess.DEVNULL, stderr=stderr)
+                children.append(ctl)
+                limit = timeout or (60.0 + 20.0 * (duration or 20.0))
+                try:
+                    ctl_status = _wait(ctl, limit)
+                except subprocess.TimeoutExpired:
+                    ctl.send_signal(signal.SIGTERM)
+                    ctl_status = _wait(ctl, 10)
+            else:
+                ctl_status = -stop[0]
+        except BaseException:
+            for p in children:
+                if p.poll() is None:
+                    p.kill()
+            for p in children:
+                p.wait()
+            raise
+        if emu.poll() is None and not stop:
+            emu.send_signal(signal.SIGTERM)
+        try:
+            emu_status = _wait(emu, 15)
         except subprocess.TimeoutExpired:
-            ctl.send_signal(signal.SIGTERM)
-            ctl_status = ctl.wait(timeout=10)
-    except BaseException:
-        for p in (emu,):
-            p.kill()
-        raise
-    emu.send_signal(signal.SIGTERM)
-    try:
-        emu_status = emu.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        emu.kill()
-        emu_status = emu.wait()
+            emu.kill()
+            emu_status = emu.wait()
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
     return HilResult(out, bus_args, ctl_status, emu_status,
                      _read_json(out / "controller" / "summary.json"),
-                     _read_json(out / "emulator" / "summary.json"))
+                     _read_json(out / "emulator" / "summary.json"), stop[0] if stop else None)
+
+
+def _wait(p: subprocess.Popen, timeout: float) -> int:
+    """Popen.wait that a forwarded signal does not interrupt (the handler returns)."""
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            return p.wait(timeout=max(end - time.monotonic(), 0.0))
+        except InterruptedError:  # pragma: no cover - PEP 475 retries, kept for clarity
+            continue
 
 
 def read_trace(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:

@@ -47,7 +47,11 @@ def test_realtime_clean_stop_every_cycle_accounted(procs, hil_bus, tmp_path):
     assert int(np.sum(np.diff(cyc) - 1)) == s["timing"]["skipped_periods"] - (s["steps"] - cyc[-1])
     es = emu.summary()
     ecols, e = emu.trace()
-    assert len(e) >= 1 and e[-1, ecols.index("step")] * 1 == len(e)  # one row per period
+    # one row per period, then the stop row: same step, 0 V, drive disabled (the state left)
+    assert len(e) >= 2 and e[-1, ecols.index("step")] == e[-2, ecols.index("step")] == len(e) - 1
+    last = e[-1]
+    assert last[ecols.index("u1")] == last[ecols.index("u2")] == 0.0 and last[ecols.index("enabled")] == 0
+    assert es["drive_at_stop"] == {"u": [0.0, 0.0], "enabled": False, "latched": es["latched"]}
     for p, summ in ((ctl, s), (emu, es)):
         frames = p.frames()  # python-can CanutilsLogReader
         assert len(frames) == summ["frames_logged"] > 0

@@ -287,9 +287,11 @@ def _start_pair(procs, bus, tmp_path, mode: str, emu_bus: dict, ctl_bus: dict, d
 
 
 @pytest.mark.parametrize("mode,ctl_sig,emu_sig", [("realtime", "SIGINT", "SIGTERM"),
-                                                  ("lockstep", "SIGTERM", "SIGINT")])
+                                                  ("lockstep", "SIGTERM", "SIGINT"),
+                                                  ("realtime", "SIGHUP", "SIGHUP")])
 def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
-    """SIGINT/SIGTERM: zero voltage (CMD u = 0, enable = 0), log flushed, exit 0."""
+    """SIGINT/SIGTERM/SIGHUP: zero voltage (CMD u = 0, enable = 0), log flushed, exit 0; the
+    emulator's trace and summary end on the state it leaves the drive in (0 V, disabled)."""
     big = dict(watchdog_periods=1000, lockstep_timeout=scaled(10.0), on_drive_fault="reenable")
     emu, ctl = _start_pair(procs, hil_bus, tmp_path, mode, big, big)
     time.sleep(0.5)
@@ -309,6 +311,10 @@ def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
     # the emulator saw the disabled commands: its drive ends disabled, not latched
     es = emu.summary()
     assert es["latched"] is False or es["latches"] >= 0
+    assert es["drive_at_stop"] == {"u": [0.0, 0.0], "enabled": False, "latched": es["latched"]}
+    ecols, e = emu.trace()
+    last = e[-1]
+    assert last[ecols.index("u1")] == last[ecols.index("u2")] == 0.0 and last[ecols.index("enabled")] == 0
 
 
 def test_kill_emulator_controller_faults_fast(procs, hil_bus, tmp_path):

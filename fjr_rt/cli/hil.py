@@ -22,6 +22,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C before the children were started or after they ended
+        print("fjr-hil: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from ..config import ConfigError, load_config
     from ..hil import read_trace, run_hil
@@ -36,6 +44,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     res = run_hil(args.case, args.mode, args.out, args.duration, extra_args=extra,
                   controller_args=(["--gains", args.gains] if args.gains else []))
+    import signal
+
+    def report_stop() -> int:
+        name = signal.Signals(res.stop_signal).name
+        print(f"fjr-hil: stopped by {name} (forwarded to both processes); controller exit "
+              f"{res.controller_status}, emulator exit {res.emulator_status}", file=sys.stderr)
+        return 128 + res.stop_signal
     ctl, emu = res.controller, res.emulator
     print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}")
     if "metrics" in ctl:
@@ -49,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {'':<10} frames sent {d.get('frames_sent_total', 0)}, received "
                   + ", ".join(f"{k} {v}" for k, v in rx.items() if v)
                   + f"; state {d.get('state')}" + (f" ({d['fault_reason']})" if d.get("fault_reason") else ""))
-    if args.mode == "lockstep" and not args.no_check and res.ok:
+    if args.mode == "lockstep" and not args.no_check and res.ok:  # not after a stop signal
         from ..sim import simulate
 
         import dataclasses
@@ -65,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  lock-step vs fjr-sim over {n} cycles: max |dtheta| {dth:.3g} rad, max |du| {du:.3g} V, "
               f"max |d||Theta||| {dTh:.3g}" + ("  (bit for bit)" if dth == du == dTh == 0 else ""))
     print(f"  record            {res.out}/controller, {res.out}/emulator")
+    if res.stop_signal is not None:
+        return report_stop()
     if not res.ok:
         print(f"fjr-hil: controller exit {res.controller_status}, emulator exit {res.emulator_status}",
               file=sys.stderr)

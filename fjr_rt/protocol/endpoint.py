@@ -17,6 +17,8 @@ from .e2e import COUNTER_MODULO, DEFAULT_MAX_DELTA_COUNTER, CounterChecker, Fram
 E_UNKNOWN_ID = 10
 E_FRAME_TYPE = 11  # remote, error or extended-ID frame
 E_MALFORMED = 12  # data or message object of the wrong type (never from a real bus)
+#: ``Receiver.counts_by_id`` key of the one bucket for every ID not in the database.
+FOREIGN = -1
 RX_ERROR_NAMES = {**ERROR_NAMES, E_UNKNOWN_ID: "unknown_id", E_FRAME_TYPE: "frame_type",
                   E_MALFORMED: "malformed"}
 
@@ -113,7 +115,8 @@ class Receiver:
     messages are IGNORED (counted, not checked). Default: all messages.
 
     Counters: ``counts`` (FrameStatus -> n), ``counts_by_id`` (frame ID ->
-    Counter of FrameStatus, unknown IDs included), ``error_counts``
+    Counter of FrameStatus, for the database's IDs; every other ID, and garbage, in one
+    bucket under :data:`FOREIGN` so that memory is bounded whatever arrives), ``error_counts``
     (error reason name -> n), ``lost`` (frame ID -> frames known lost from
     counter gaps), ``total_lost``.
     """
@@ -139,6 +142,7 @@ class Receiver:
             c.frame_id for n, c in codecs.items() if n not in wanted)
         self.counts: Counter[FrameStatus] = Counter({s: 0 for s in FrameStatus})
         self.counts_by_id: dict[int, Counter[FrameStatus]] = {}
+        self._known: frozenset[int] = frozenset(c.frame_id for c in codecs.values())
         self.error_counts: Counter[str] = Counter()
         self.last_error: str | None = None
 
@@ -175,7 +179,7 @@ class Receiver:
             "counts": {s.name: n for s, n in self.counts.items()},
             "errors": dict(self.error_counts),
             "lost": self.total_lost,
-            "by_id": {f"{fid:#05x}": {s.name: n for s, n in c.items()}
+            "by_id": {("foreign" if fid == FOREIGN else f"{fid:#05x}"): {s.name: n for s, n in c.items()}
                       for fid, c in sorted(self.counts_by_id.items())},
         }
 
@@ -183,11 +187,12 @@ class Receiver:
     def _count(self, fid: Any, status: FrameStatus) -> None:
         self.counts[status] += 1
         try:
-            per = self.counts_by_id[fid]
-        except KeyError:
-            per = self.counts_by_id[fid] = Counter()
+            key = fid if fid in self._known else FOREIGN
         except TypeError:  # unhashable garbage ID
-            per = self.counts_by_id.setdefault(-1, Counter())
+            key = FOREIGN
+        per = self.counts_by_id.get(key)
+        if per is None:
+            per = self.counts_by_id[key] = Counter()
         per[status] += 1
 
     def _error(self, fid: Any, code: int) -> tuple[None, None, FrameStatus]:

@@ -10,7 +10,9 @@ Real-time: cycles on absolute deadlines; each uses the newest valid feedback.
 Safety: no fresh valid feedback for ``watchdog_periods`` periods (real-time) or within
 ``lockstep_timeout`` (lock-step) -> zero commands and FAULT; no peer within
 ``startup_timeout`` -> FAULT; a peer with a new session nonce -> FAULT (never resumed
-silently); SIGINT/SIGTERM -> zero voltage, flush, exit 0.
+silently); a foreign sender of the controller's own IDs -> logged, counted, an event
+(FAULT with ``bus.on_foreign_sender: fault``); SIGINT/SIGTERM/SIGHUP -> zero voltage,
+flush, exit 0.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from ..protocol import (
 )
 from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
-from .options import RuntimeOptions
+from .options import RuntimeOptions, bus_guard_options
 from .recorder import RunRecorder
 from .timing import Deadlines, now
 
@@ -52,7 +54,7 @@ class ControllerNode(BusNode):
                  duration: float | None = None) -> None:
         super().__init__(bus, recorder, [FB_ENC1, FB_ENC2, FB_DRIVE, HEARTBEAT_EMULATOR, EMCY_EMULATOR],
                          HEARTBEAT_CONTROLLER, EMCY_CONTROLLER, mode, opts.heartbeat_period,
-                         opts.max_delta_counter)
+                         opts.max_delta_counter, **bus_guard_options(cfg, opts, mode))
         self.cfg = cfg
         self.opts = opts
         self.ts = cfg.controller.ts
@@ -145,6 +147,10 @@ class ControllerNode(BusNode):
             ir, idt = self._i_emcy
             self.rec.event("peer_emergency", reason=EMCY_REASONS.get(values[ir], values[ir]),
                            detail=values[idt])
+
+    def foreign_sender_fault(self, msg) -> None:
+        self.fault("foreign_sender", detail=msg.arbitration_id,
+                   why=f"frame {msg.arbitration_id:#05x} with one of the controller's IDs from another sender")
 
     def on_out_of_sequence(self, msg) -> None:
         """A restarted emulator's first heartbeat is usually out of sequence (its counters

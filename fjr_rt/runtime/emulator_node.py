@@ -32,7 +32,7 @@ from ..protocol import (
     HEARTBEAT_EMULATOR, SYNC,
 )
 from .node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
-from .options import RuntimeOptions
+from .options import RuntimeOptions, bus_guard_options
 from .recorder import RunRecorder
 from .timing import Deadlines, now
 
@@ -49,7 +49,7 @@ class EmulatorNode(BusNode):
                  duration: float | None = None) -> None:
         super().__init__(bus, recorder, [CMD, SYNC, HEARTBEAT_CONTROLLER, EMCY_CONTROLLER],
                          HEARTBEAT_EMULATOR, EMCY_EMULATOR, mode, opts.heartbeat_period,
-                         opts.max_delta_counter)
+                         opts.max_delta_counter, **bus_guard_options(cfg, opts, mode))
         self.cfg = cfg
         self.opts = opts
         self.ts = cfg.controller.ts
@@ -129,6 +129,13 @@ class EmulatorNode(BusNode):
                 self.rec.event("drive_reenabled", t_sim=self.t_sim)
         else:
             self.enabled = True
+
+    def foreign_sender_fault(self, msg) -> None:
+        """``bus.on_foreign_sender: fault``: latch 0 V and end the run in FAULT."""
+        self.latch("foreign_sender", msg.arbitration_id)
+        if self.state != "fault":
+            self.fault_reason = "foreign_sender"
+            self.set_state("fault", reason="foreign_sender", id=f"{msg.arbitration_id:#05x}")
 
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
         if name is None:
@@ -235,7 +242,7 @@ class EmulatorNode(BusNode):
         end = None if self.duration is None else now() + self.duration
         grid = Deadlines(ts, now())
         # hold the initial state until the first enabled command
-        while not self.stop_requested and not (self.enabled and self.cmd_enable):
+        while not self.stop_requested and self.state != "fault" and not (self.enabled and self.cmd_enable):
             t = now()
             if end is not None and t > end:
                 return
@@ -304,13 +311,21 @@ class EmulatorNode(BusNode):
         return self.finish()
 
     def finish(self) -> int:
+        # the state the drive is left in: 0 V, disabled; recorded as the trace's last row
+        # (same step index and time as the last step: from there on, nothing is applied)
         self.u_applied[:] = 0.0
+        self.enabled = False
+        self.applied_seq = NO_SEQ
+        per_period = max(1, int(round(self.ts / (self.opts.emulator_step or self.ts))))
+        step = self.steps_done // per_period if self.mode == "realtime" else round(self.t_sim / self.ts)
+        self.record(step, self.t_sim)
         if self.state != "fault":
             self.set_state("stopping", signal=self.stop_requested)
             self.heartbeat(now(), force=True)
         summary = self.base_summary()
         summary.update({"steps": self.steps_done, "t_sim": self.t_sim, "commands": self.commands,
                         "latches": self.latches, "latched": self.latched,
+                        "drive_at_stop": {"u": [0.0, 0.0], "enabled": False, "latched": self.latched},
                         "final_state": [float(v) for v in self.x]})
         self.rec.write_summary(summary)
         self.rec.event("stop", state=self.state, steps=self.steps_done)

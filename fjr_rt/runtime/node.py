@@ -1,8 +1,10 @@
 """What both HIL processes share: encoding and sending with a record, receiving through the
-E2E receiver, heartbeats with a session nonce, peer-restart detection, signals."""
+interface guard (:mod:`.guard`) and the E2E receiver, heartbeats with a session nonce,
+peer-restart and foreign-sender detection, signals."""
 
 from __future__ import annotations
 
+import errno
 import secrets
 import signal
 import sys
@@ -14,6 +16,7 @@ import can
 
 from ..protocol import FrameStatus, Protocol, Receiver
 from ..protocol.dbc_gen import NODE_STATES, RUN_MODES
+from .guard import GuardedBus, find_guard
 from .recorder import RunRecorder
 from .timing import CycleStats, format_timing
 
@@ -23,6 +26,15 @@ MODE_CODES = {name: code for code, name in RUN_MODES.items()}
 EXIT_OK = 0
 EXIT_FAULT = 3
 
+#: Signals that stop a process cleanly (zero command, flush, summary, exit 0).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: Rejected-at-interface frames logged in full per reason (then at 10^k counts only).
+REJECTS_LOGGED = 20
+#: Foreign-sender frames raised as an event each (all are logged in frames.log, counted).
+FOREIGN_EVENTS = 20
+#: Fault reasons with no EMCY code of their own.
+EMCY_ALIASES = {"foreign_sender": "invalid_data"}
+
 
 class BusNode:
     """A process on the bus: one Protocol (tx counters), one Receiver, one recorder."""
@@ -31,8 +43,8 @@ class BusNode:
 
     def __init__(self, bus: can.BusABC, recorder: RunRecorder, rx_names: list[str],
                  heartbeat_name: str, emcy_name: str, mode: str, heartbeat_period: float,
-                 max_delta_counter: int) -> None:
-        self.bus = bus
+                 max_delta_counter: int, bus_down_after: float = 0.003,
+                 on_foreign_sender: str = "log", tx_retry: float = 0.0005) -> None:
         self.rec = recorder
         self.proto = Protocol()
         self.rx = Receiver(self.proto, names=rx_names, max_delta_counter=max_delta_counter)
@@ -53,13 +65,26 @@ class BusNode:
         self._encoders: dict[str, Callable[..., bytes]] = {n: self.proto.encoder(n) for n in self.proto.codecs}
         self._order = {n: self.proto.signal_names(n) for n in self.proto.codecs}
         self.index = {n: {s: i for i, s in enumerate(self._order[n])} for n in self.proto.codecs}
-        # udp_multicast loops a process's own frames back to it; drop those echoes (SocketCAN
-        # does not deliver own frames unless asked to, so there a frame with one of our IDs
-        # is another node's and is counted as IGNORED by the receiver)
         own = {n for n in self.proto.codecs if n not in rx_names}
         self._own_ids = frozenset(self._fids[n] for n in own)
-        self._drop_own = echoes_own_frames(bus)
-        self.own_echoes = 0
+        # the interface guard: kernel / pre-decode ID filter, interface rejects, echoes
+        guard = find_guard(bus)
+        if guard is None:
+            guard = bus = GuardedBus(bus, self._fids.values(), self._own_ids)
+        else:  # opened by the process (kernel filters on all of the protocol's IDs)
+            guard.own = self._own_ids
+        guard.on_reject = self._on_reject
+        self.bus = bus
+        self.guard = guard
+        self.bus_down_after = bus_down_after  # s of uninterrupted receive errors = bus down
+        self._rx_error_since: float | None = None
+        self.rx_errors = 0
+        self.on_foreign_sender = on_foreign_sender
+        self.foreign_sender_frames = 0
+        self.foreign_sender_ids: Counter[int] = Counter()  # own IDs only: bounded
+        self.tx_retry = tx_retry  # s a full transmit queue (ENOBUFS) is retried within
+        self.tx_retries = 0
+        self.tx_queue_full = 0  # frames that still found the queue full (dropped, counted)
         self.arrival = 0.0  # monotonic arrival time of the last frame poll() returned
         self.rx_empty = True  # the last poll() found no frame at all (queue drained)
 
@@ -73,13 +98,30 @@ class BusNode:
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
-            self.send_errors += 1
-            if self.send_errors == 1:
-                self.rec.event("bus_error", direction="tx", frame=name, error=str(exc))
-            return False
+            if not (_queue_full(exc) and self._send_retry(msg)):
+                self.send_errors += 1
+                if _queue_full(exc):
+                    self.tx_queue_full += 1
+                if self.send_errors == 1 or (_queue_full(exc) and self.tx_queue_full == 1):
+                    self.rec.event("bus_error", direction="tx", frame=name, error=str(exc),
+                                   queue_full=_queue_full(exc))
+                return False
         self.sent[name] += 1
         self.rec.frame(msg)
         return True
+
+    def _send_retry(self, msg: can.Message) -> bool:
+        """A full transmit queue (SocketCAN ENOBUFS): retry for up to ``tx_retry`` s."""
+        end = time.monotonic() + self.tx_retry
+        while True:
+            self.tx_retries += 1
+            time.sleep(0.00005)
+            try:
+                self.bus.send(msg)
+                return True
+            except (can.CanError, OSError, ValueError) as exc:
+                if not _queue_full(exc) or time.monotonic() >= end:
+                    return False
 
     def heartbeat(self, t: float, force: bool = False) -> None:
         if force or t >= self._hb_next:
@@ -92,6 +134,7 @@ class BusNode:
         from ..protocol import EMCY_REASONS
 
         codes = {v: k for k, v in EMCY_REASONS.items()}
+        reason = EMCY_ALIASES.get(reason, reason)
         self.send(self._emcy_name, reason=codes.get(reason, codes.get("internal_error", 0)),
                   detail=detail & 0xFFFFFFFF, session_nonce_lo=self.nonce & 0xFFF)
 
@@ -112,14 +155,13 @@ class BusNode:
         try:
             msg = self.bus.recv(timeout=timeout)
         except (can.CanError, OSError, ValueError) as exc:
-            self.rec.event("bus_error", direction="rx", error=str(exc))
-            raise BusDown(str(exc)) from None
+            return self._rx_error(exc, timeout)
         t = time.monotonic()
+        if self._rx_error_since is not None:
+            self.rec.event("bus_recovered", after_s=round(t - self._rx_error_since, 6), errors=self.rx_errors)
+            self._rx_error_since = None
         self.rx_empty = msg is None
         if msg is None:
-            return None, None, t
-        if self._drop_own and msg.arbitration_id in self._own_ids:
-            self.own_echoes += 1
             return None, None, t
         if msg.timestamp is None or msg.timestamp == 0:
             msg.timestamp = time.time()
@@ -128,10 +170,49 @@ class BusNode:
             age = time.time() - msg.timestamp
             self.arrival = t - age if 0.0 < age < 1.0 else t
         self.rec.frame(msg)
+        if msg.arbitration_id in self._own_ids:
+            self.on_foreign_sender_frame(msg)  # echoes never get here (the guard matched them)
+            return None, None, t
         name, values, status = self.rx.receive_tuple(msg)
         if name is None and (status is FrameStatus.WRONG_SEQUENCE or status is FrameStatus.REPEATED):
             self.on_out_of_sequence(msg)
         return name, values, t
+
+    def _rx_error(self, exc: BaseException, timeout: float) -> tuple[None, None, float]:
+        """A receive error of the bus itself: bus down only when it persists for
+        ``bus_down_after`` s (every receive failing in between)."""
+        t = time.monotonic()
+        self.rx_errors += 1
+        if self._rx_error_since is None:
+            self._rx_error_since = t
+            self.rec.event("bus_error", direction="rx", error=str(exc))
+        elif t - self._rx_error_since >= self.bus_down_after:
+            self.rec.event("bus_down", error=str(exc), after_s=round(t - self._rx_error_since, 6),
+                           errors=self.rx_errors)
+            raise BusDown(str(exc)) from None
+        self.rx_empty = True
+        time.sleep(min(max(timeout, 0.0), 0.001, self.bus_down_after))
+        return None, None, time.monotonic()
+
+    def _on_reject(self, reason: str, detail: str) -> None:
+        n = self.guard.rejected[reason]
+        if n <= REJECTS_LOGGED or _power_of_ten(n):
+            self.rec.event("rx_rejected", reason=reason, count=n, detail=detail)
+
+    def on_foreign_sender_frame(self, msg: can.Message) -> None:
+        """A frame with one of this node's own IDs that this node did not send: logged in
+        full (frames.log, by poll), counted, an event; a FAULT with ``on_foreign_sender: fault``."""
+        self.foreign_sender_frames += 1
+        self.foreign_sender_ids[msg.arbitration_id] += 1
+        if self.foreign_sender_frames <= FOREIGN_EVENTS or _power_of_ten(self.foreign_sender_frames):
+            self.rec.event("foreign_sender", id=f"{msg.arbitration_id:#05x}", data=bytes(msg.data).hex(),
+                           count=self.foreign_sender_frames, policy=self.on_foreign_sender)
+        if self.on_foreign_sender == "fault":
+            self.foreign_sender_fault(msg)
+
+    def foreign_sender_fault(self, msg: can.Message) -> None:
+        """Fail safe on a foreign sender (each node: its own safe state)."""
+        raise NotImplementedError
 
     def on_out_of_sequence(self, msg: can.Message) -> None:
         """A CRC-valid frame the counter check rejected (hook: a restarted peer's first
@@ -152,10 +233,9 @@ class BusNode:
             if msg is None:
                 break
             n += 1
-            if not (self._drop_own and msg.arbitration_id in self._own_ids):
-                if not msg.timestamp:
-                    msg.timestamp = time.time()
-                self.rec.frame(msg)
+            if not msg.timestamp:
+                msg.timestamp = time.time()
+            self.rec.frame(msg)
         if n:
             self.rec.event("rx_backlog_discarded", frames=n)
         return n
@@ -182,8 +262,8 @@ class BusNode:
         def report(_signum, _frame):
             print(self.timing_report(), file=sys.stderr, flush=True)
 
-        signal.signal(signal.SIGINT, request_stop)
-        signal.signal(signal.SIGTERM, request_stop)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, request_stop)
         signal.signal(signal.SIGUSR1, report)
 
     def timing_report(self) -> str:
@@ -204,7 +284,13 @@ class BusNode:
             "frames_sent": dict(self.sent),
             "frames_sent_total": sum(self.sent.values()),
             "send_errors": self.send_errors,
+            "tx_queue": {"retries": self.tx_retries, "full_dropped": self.tx_queue_full,
+                         "retry_budget_s": self.tx_retry},
             "frames_received": self.rx.stats(),
+            # what never reached the receiver: filtered or rejected at the interface
+            "interface": {**self.guard.stats(), "rx_errors": self.rx_errors},
+            "foreign_sender": {"frames": self.foreign_sender_frames, "policy": self.on_foreign_sender,
+                               "by_id": {f"{k:#05x}": v for k, v in self.foreign_sender_ids.items()}},
             "frames_logged": self.rec.frames_written,
             "timing": self.stats.summary(),
             # what a fjr_rt.faults.FaultInjectingBus injected (None without --fault)
@@ -215,6 +301,19 @@ class BusNode:
 def _fault_stats(bus: can.BusABC) -> dict | None:
     stats = getattr(bus, "fault_stats", None)
     return stats() if callable(stats) else stats
+
+
+def _queue_full(exc: BaseException) -> bool:
+    """A full transmit queue: SocketCAN ENOBUFS (python-can CanOperationError with the errno),
+    or python-can's own "Transmit buffer full" (socket not writable)."""
+    code = getattr(exc, "error_code", None) or getattr(exc, "errno", None)
+    return code == errno.ENOBUFS or "buffer full" in str(exc).lower()
+
+
+def _power_of_ten(n: int) -> bool:
+    while n >= 10 and n % 10 == 0:
+        n //= 10
+    return n == 1
 
 
 def echoes_own_frames(bus: can.BusABC) -> bool:

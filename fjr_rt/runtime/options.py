@@ -21,6 +21,7 @@ class RuntimeOptions:
     max_delta_counter: int = 2  # E2E: largest accepted counter gap (frames lost in between)
     emulator_step: float = 0.0  # s, real-time emulator step (0 = the control period)
     on_drive_fault: str = "fault"  # controller policy on a drive fault: fault | reenable
+    on_foreign_sender: str = "log"  # a frame with one of our IDs we did not send: log | fault
     rt_priority: int = 50  # SCHED_FIFO priority asked for in real-time mode
     lock_memory: bool = True  # mlockall in real-time mode
 
@@ -38,6 +39,18 @@ def runtime_options(cfg: Config) -> RuntimeOptions:
         raise ConfigError(f"bus.emulator_step: must be >= 0, got {opts.emulator_step}")
     if opts.on_drive_fault not in ("fault", "reenable"):
         raise ConfigError(f"bus.on_drive_fault: must be fault or reenable, got {opts.on_drive_fault!r}")
+    if opts.on_foreign_sender not in ("log", "fault"):
+        raise ConfigError(f"bus.on_foreign_sender: must be log or fault, got {opts.on_foreign_sender!r}")
     if opts.bitrate <= 0:
         raise ConfigError(f"bus.bitrate: must be > 0, got {opts.bitrate}")
     return opts
+
+
+def bus_guard_options(cfg: Config, opts: RuntimeOptions, mode: str) -> dict:
+    """BusNode keywords: receive errors for longer than the watchdog (real time:
+    ``watchdog_periods``; lock-step: ``lockstep_timeout``) = bus down; a full transmit queue
+    retried within half a control period; the foreign-sender policy."""
+    ts = cfg.controller.ts
+    down = opts.watchdog_periods * ts if mode == "realtime" else opts.lockstep_timeout
+    return {"bus_down_after": down, "tx_retry": 0.5 * ts,
+            "on_foreign_sender": opts.on_foreign_sender}

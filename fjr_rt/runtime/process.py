@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from ..config import ConfigError, load_config
+from ..protocol import Protocol
 from ..protocol.busload import bus_load
 from .busio import add_bus_arguments, bus_config, describe, open_bus
+from .guard import GuardedBus
 from .options import runtime_options
 from .recorder import RunRecorder
 from .timing import setup_realtime
@@ -46,7 +49,7 @@ def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
         ap.add_argument("--gains", help="YAML gains file (e.g. from fjr-tune), applied last")
     ap.add_argument("--duration", type=float,
                     help="run length, s (controller default: the config's simulation.duration; "
-                         "emulator default: until SIGINT/SIGTERM)")
+                         "emulator default: until SIGINT/SIGTERM/SIGHUP)")
     ap.add_argument("--out", help=f"run directory (default runs/{role}-<time>)")
     ap.add_argument("--cpu", type=int, help="pin to this CPU (real-time mode)")
     ap.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO/mlockall")
@@ -55,7 +58,30 @@ def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
     return ap
 
 
+class _StoppedEarly(Exception):
+    """A stop signal before the node's own handlers were installed (start-up, compiling)."""
+
+
+def _stop_early(signum, _frame) -> None:
+    raise _StoppedEarly(signum)
+
+
 def run_process(role: str, argv: list[str] | None = None) -> int:
+    """The process: SIGINT/SIGTERM/SIGHUP before the node runs end it at once, in one line
+    (exit 128 + signal number, no traceback); from then on the node stops cleanly on them."""
+    from .node import STOP_SIGNALS
+
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _stop_early)
+    try:
+        return _run_process(role, argv)
+    except _StoppedEarly as exc:
+        signum = exc.args[0]
+        print(f"fjr-{role}: stopped by {signal.Signals(signum).name} during start-up", file=sys.stderr)
+        return 128 + signum
+
+
+def _run_process(role: str, argv: list[str] | None = None) -> int:
     prog = f"fjr-{role}"
     args = build_parser(prog, role).parse_args(argv)
     bus = None
@@ -72,6 +98,8 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
             raise ConfigError(f"--duration: must be > 0, got {args.duration}")
         fault_specs = list(args.fault)
         bus = open_bus(bcfg)
+        # innermost: kernel filters / pre-decode ID filter, interface rejects, echo matching
+        bus = GuardedBus(bus, Protocol().by_id)
         if fault_specs:
             from ..faults import FaultInjectingBus, parse_fault_spec
 
@@ -88,7 +116,18 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
         from .controller_node import ControllerNode as Node
     else:
         from .emulator_node import EmulatorNode as Node
-    node = Node(bus, rec, cfg, opts, args.mode, args.duration)
+    try:
+        node = Node(bus, rec, cfg, opts, args.mode, args.duration)
+    except _StoppedEarly as exc:  # stopped while compiling: nothing was driven; say so
+        name = signal.Signals(exc.args[0]).name
+        rec.write_summary({"role": role, "mode": args.mode, "state": "boot", "stop_signal": name,
+                           "frames_sent_total": 0,
+                           **({"drive_at_stop": {"u": [0.0, 0.0], "enabled": False, "latched": False}}
+                              if role == "emulator" else {})})
+        rec.event("stop", state="boot", signal=name)
+        rec.close()
+        bus.shutdown()
+        raise
     node.install_signal_handlers()
     if args.mode == "realtime" and not args.no_rt:
         granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
