@@ -518,6 +518,230 @@ class Suite:
     def soak(self, seconds: float, watchdog: int = 1000) -> dict:
         return run_soak(self.out / "soak", seconds, watchdog)
 
+    # -- a hostile bus (issue 12): a third node on the group ----------------------------
+    def _hostile_pair(self, name: str, third, duration: float | None = None, ctl_bus=None, emu_bus=None,
+                      wait_operational: bool = True) -> tuple[Pair, dict, dict]:
+        """Pair with ``third(pair)`` run once both are operational (returns its figures)."""
+        p = Pair(self.out / name, duration=duration or self.dur, ctl_bus=ctl_bus or TOLERANT,
+                 emu_bus=emu_bus or TOLERANT)
+        p.start("emulator")
+        time.sleep(0.3)
+        p.start("controller")
+        fig: dict = {}
+        if not wait_operational or p.wait_event("controller", "state", 120, new="operational"):
+            fig = third(p) or {}
+        st = p.finish()
+        return p, st, fig
+
+    def _hostile(self, p: Pair, *args: str, timeout: float = 700) -> dict:
+        group, port = p.bus[3], int(p.bus[5].split("=")[1])
+        out = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", *args, "--channel", group,
+                              "--port", str(port)], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+        try:
+            return json.loads(out.stdout)
+        except ValueError:
+            return {"error": out.stderr[-500:]}
+
+    def _iface(self, side: Side) -> str:
+        i = side.summary.get("interface") or {}
+        parts = [f"rejected {i.get('rejected', 0)}" + (f" ({', '.join(f'{k} {v}' for k, v in sorted(i.get('rejected_by_reason', {}).items()))})"
+                                                       if i.get("rejected") else ""),
+                 f"foreign {i.get('foreign', 0)}"]
+        return ", ".join(parts)
+
+    def _p99(self, side: Side) -> float | None:
+        pe = (side.summary.get("timing") or {}).get("period_error") or {}
+        return pe.get("p99_us")
+
+    def hostile_bus(self) -> None:
+        ref_p, ref_st, _ = self._hostile_pair("hostile-clean", lambda p: None)
+        ref, _, _ = standard_row("hostile-clean", "none (reference for the rows below)", "watchdog 50 periods",
+                                 ref_p.out, self.clean.get("tolerant"), ref_st)
+        ref_ctl = Side.load(ref_p.out / "controller")
+        p99_ref = self._p99(ref_ctl)
+        ref.verdict = f"controller p99 period error {p99_ref:.0f} us" if p99_ref else "no timing"
+        self.add(ref)
+
+        # malformed datagrams, by multicast and by unicast to the port
+        def malformed(p: Pair) -> dict:
+            time.sleep(0.5)
+            m = self._hostile(p, "malformed", "--repeat", "20", "--gap", "0.005")
+            port = int(p.bus[5].split("=")[1])
+            u = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "malformed", "--channel", "127.0.0.1",
+                                "--port", str(port), "--repeat", "5"], capture_output=True, text=True,
+                               timeout=120, cwd=REPO)
+            return {"multicast": m, "unicast": json.loads(u.stdout) if u.stdout else {}}
+
+        p, st, fig = self._hostile_pair("hostile-malformed", malformed)
+        row, ctl, emu = standard_row("hostile-malformed", "malformed datagrams (not msgpack, truncated, not a map, "
+                                     "ID 0x800, DLC 8 with 3 bytes, unknown key, empty)",
+                                     f"{fig.get('multicast', {}).get('total', 0)} multicast + "
+                                     f"{fig.get('unicast', {}).get('total', 0)} unicast to the port",
+                                     p.out, self.clean.get("tolerant"), st)
+        row.injected = f"{fig.get('multicast', {}).get('total', 0)} + {fig.get('unicast', {}).get('total', 0)} datagrams"
+        row.rejected = f"ctl {self._iface(ctl)}; emu {self._iface(emu)}"
+        ok = all(s.summary.get("state") == "stopping" for s in (ctl, emu))
+        row.verdict = (f"both ran on ({'no fault' if ok else 'CHECK'}); exits {st}; each rejected datagram an "
+                       f"rx_rejected event (ctl {ctl.count('rx_rejected')}, emu {emu.count('rx_rejected')})")
+        row.figures["hostile"] = fig
+        self.add(row)
+
+        # foreign-ID floods: 11-bit foreign IDs at 10 000/s and as fast as one sender goes
+        for label, kind, rate in (("10k", "std-foreign", 10_000), ("max", "std-foreign", 0)):
+            name = f"hostile-flood-foreign-{label}"
+            p, st, fig = self._hostile_pair(name, lambda p, kind=kind, rate=rate: self._hostile(
+                p, "flood", "--ids", kind, "--rate", str(rate), "--duration", str(self.dur + 5)))
+            row, ctl, emu = standard_row(name, "flood of foreign 11-bit IDs (none of the protocol's)",
+                                         f"{'as fast as one sender goes' if not rate else f'{rate} frames/s'}: "
+                                         f"{fig.get('rate_achieved', '?')} frames/s sent",
+                                         p.out, self.clean.get("tolerant"), st)
+            row.injected = f"{fig.get('sent', 0)} frames in {fig.get('duration_s', 0)} s"
+            row.rejected = f"ctl {self._iface(ctl)}; emu {self._iface(emu)}"
+            p99 = self._p99(ctl)
+            ratio = p99 / p99_ref if p99 and p99_ref else math.nan
+            row.verdict = (f"ctl p99 period error {p99 or math.nan:.0f} us = {ratio:.2f} x the reference "
+                           f"({p99_ref or math.nan:.0f} us); {ctl.summary.get('state')}")
+            row.figures.update({"flood": fig, "p99_us": p99, "p99_ref_us": p99_ref, "p99_ratio": ratio})
+            self.add(row)
+
+        # 30 s flood of random 29-bit IDs, as fast as it goes: memory and summary size vs unflooded
+        self.flood_memory(30.0)
+
+        # own-ID floods (the protocol's IDs, random data: bad CRC): where it fails safe
+        for rate in (1_000, 10_000, 0):
+            name = f"hostile-flood-own-{rate or 'max'}"
+            p, st, fig = self._hostile_pair(name, lambda p, rate=rate: self._hostile(
+                p, "flood", "--ids", "own-crc", "--rate", str(rate), "--duration", str(self.dur + 5)))
+            row, ctl, emu = standard_row(name, "flood of the protocol's own IDs with random data (bad CRC)",
+                                         f"{'as fast as one sender goes' if not rate else f'{rate} frames/s'}: "
+                                         f"{fig.get('rate_achieved', '?')} frames/s sent, watchdog 50",
+                                         p.out, self.clean.get("tolerant"), st)
+            row.injected = f"{fig.get('sent', 0)} frames"
+            safe = ctl.summary.get("state") == "fault" or emu.count("drive_latched")
+            p99 = self._p99(ctl)
+            row.verdict = ((f"FAILED SAFE ({ctl.summary.get('fault_reason')})" if safe else "completed")
+                           + f"; ctl p99 period error {p99 or math.nan:.0f} us vs {p99_ref or math.nan:.0f} us; "
+                           f"stale ctl {stale_ctl(ctl)}")
+            row.figures.update({"flood": fig, "p99_us": p99, "failed_safe": bool(safe)})
+            self.add(row)
+
+        # foreign sender of the controller's IDs (CRC-valid CMD frames from a third node)
+        for policy in ("log", "fault"):
+            name = f"hostile-foreign-sender-{policy}"
+            bus = {**TOLERANT, "on_foreign_sender": policy}
+            p, st, fig = self._hostile_pair(name, lambda p: (time.sleep(0.5), self._hostile(
+                p, "rogue", "--frame", "CMD", "--count", "200", "--gap", "0.002"))[1], ctl_bus=bus)
+            ctl0 = Side.load(p.out / "controller")
+            first = ctl0.first("foreign_sender")
+            row, ctl, emu = standard_row(name, "foreign sender of the controller's CMD ID (CRC-valid, u = 0)",
+                                         f"200 frames, 2 ms apart; on_foreign_sender: {policy}", p.out,
+                                         self.clean.get("tolerant"), st, onset=first["t"] if first else None)
+            fs = ctl.summary.get("foreign_sender") or {}
+            row.injected = f"{fig.get('sent', 0)} rogue CMD"
+            row.verdict = (f"ctl counted {fs.get('frames', 0)} of {fig.get('sent', 0)} (frames.log has every one, "
+                           f"{ctl.count('foreign_sender')} events); ctl {ctl.summary.get('state')} "
+                           f"({ctl.summary.get('fault_reason')})")
+            row.figures["rogue"] = fig
+            self.add(row)
+
+        self.sighup()
+        self.fjr_hil_stopped()
+
+    def flood_memory(self, seconds: float) -> None:
+        res = {}
+        for label, flood in (("unflooded", False), ("flooded", True)):
+            name = f"hostile-memory-{label}"
+
+            def third(p: Pair, flood=flood) -> dict:
+                if flood:
+                    fig = self._hostile(p, "flood", "--ids", "ext", "--rate", "0", "--duration", str(seconds))
+                else:
+                    time.sleep(seconds)
+                    fig = {}
+                fig["rss_kb"] = {n: rss_kb(pr.pid) for n, pr in p.procs.items()}
+                return fig
+
+            p, st, fig = self._hostile_pair(name, third, duration=seconds + 4.0, ctl_bus=PATIENT, emu_bus=PATIENT)
+            sizes = {n: (p.out / n / "summary.json").stat().st_size if (p.out / n / "summary.json").exists() else None
+                     for n in ("controller", "emulator")}
+            res[label] = {"fig": fig, "summary_bytes": sizes, "status": st, "out": p.out}
+        fl, un = res["flooded"], res["unflooded"]
+        ctl, emu = Side.load(fl["out"] / "controller"), Side.load(fl["out"] / "emulator")
+        d = {n: (fl["fig"]["rss_kb"].get(n) or 0) - (un["fig"]["rss_kb"].get(n) or 0) for n in ("controller", "emulator")}
+        row = Row("hostile-memory", f"{seconds:.0f} s flood of random 29-bit IDs",
+                  f"as fast as one sender goes: {fl['fig'].get('rate_achieved', '?')} frames/s sent",
+                  behaviour(ctl, emu), f"{fl['fig'].get('sent', 0)} frames",
+                  f"ctl {self._iface(ctl)}; emu {self._iface(emu)}", "-",
+                  verdict=(f"RSS at the end of the flood minus the unflooded run's at the same time: ctl {d['controller']} kB, "
+                           f"emu {d['emulator']} kB (bound 5120); summary.json ctl {fl['summary_bytes']['controller']} B, "
+                           f"emu {fl['summary_bytes']['emulator']} B (bound 65536)"),
+                  figures={"flooded": {k: v for k, v in fl.items() if k != "out"},
+                           "unflooded": {k: v for k, v in un.items() if k != "out"}, "rss_delta_kb": d})
+        self.add(row)
+
+    def sighup(self) -> None:
+        name = "hostile-sighup"
+        times = {}
+
+        def hup(p: Pair) -> dict:
+            time.sleep(1.0)
+            times["t"] = time.time()
+            p.procs["controller"].send_signal(signal.SIGHUP)
+            p.procs["controller"].wait(30)
+            p.procs["emulator"].send_signal(signal.SIGHUP)
+            return {"sent": time.time()}
+
+        p, st, fig = self._hostile_pair(name, hup, duration=60.0)
+        row, ctl, emu = standard_row(name, "SIGHUP to both processes (controller first)", "-", p.out,
+                                     self.clean.get("tolerant"), st, onset=times.get("t"))
+        last = emu.data[-1] if len(emu.data) else None
+        ok_last = last is not None and last[emu.cols.index("u1")] == 0 and last[emu.cols.index("u2")] == 0 \
+            and last[emu.cols.index("enabled")] == 0
+        row.verdict = (f"exits {st}; stop_signal ctl {ctl.summary.get('stop_signal')}, emu {emu.summary.get('stop_signal')}; "
+                       f"emulator trace ends on 0 V, disabled: {'yes' if ok_last else 'NO'}; "
+                       f"drive_at_stop {emu.summary.get('drive_at_stop')}")
+        self.add(row)
+
+    def fjr_hil_stopped(self) -> None:
+        name = "hostile-fjr-hil-sigterm"
+        out = self.out / name
+        if out.exists():
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+        cfg = out / "bus.yaml"
+        cfg.write_text("bus:\n  watchdog_periods: 50\n")
+        p = subprocess.Popen([sys.executable, "-m", "fjr_rt.cli.hil", "--case", "1", "--mode", "realtime",
+                              "--duration", "60", "--config", str(cfg), "--out", str(out / "run")],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                             start_new_session=True)
+        pids = {}
+        end = time.time() + 120
+        while time.time() < end and len(pids) < 2 and p.poll() is None:
+            for role in ("controller", "emulator"):
+                ev = read_events(out / "run" / role / "events.jsonl")
+                if any(e.get("event") == "state" and e.get("new") == "operational" for e in ev):
+                    pids[role] = next(e["pid"] for e in ev if e.get("event") == "config")
+            time.sleep(0.1)
+        time.sleep(1.0)
+        t0 = time.time()
+        p.send_signal(signal.SIGTERM)
+        try:
+            _stdout, stderr = p.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            _stdout, stderr = p.communicate()
+        t_exit = time.time() - t0
+        time.sleep(2.0)
+        alive = [pid for pid in pids.values() if os.path.exists(f"/proc/{pid}")
+                 and open(f"/proc/{pid}/stat").read().split(") ")[-1][0] != "Z"]
+        ctl, emu = Side.load(out / "run" / "controller"), Side.load(out / "run" / "emulator")
+        row = Row(name, "fjr-hil stopped by SIGTERM (to fjr-hil alone)", "-", behaviour(ctl, emu), "-", "-", "-",
+                  verdict=(f"exit {p.returncode} after {t_exit:.2f} s; children alive 2 s later: {alive or 'none'}; "
+                           f"stop_signal ctl {ctl.summary.get('stop_signal')}, emu {emu.summary.get('stop_signal')}; "
+                           f"traceback: {'YES' if 'Traceback' in stderr else 'no'}"),
+                  figures={"exit": p.returncode, "t_exit_s": t_exit, "alive": alive, "pids": pids})
+        self.add(row)
+
 
 # -- corruption replay -----------------------------------------------------------------
 def replay_corruption(out: Path) -> dict:
@@ -794,7 +1018,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs (2 s), 10^4 corrupted frames")
     ap.add_argument("--out", default="runs/reliability")
-    ap.add_argument("--only", nargs="*", help="scenarios: clean loss dup corrupt silence kill config")
+    ap.add_argument("--only", nargs="*", help="scenarios: clean loss dup corrupt silence kill config hostile")
     ap.add_argument("--soak", nargs="?", const=600.0, type=float, metavar="SECONDS",
                     help="also run the long soak (default 600 s); not in CI")
     ap.add_argument("--soak-only", action="store_true", help="only the soak")
@@ -812,7 +1036,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     suite = Suite(out, args.quick)
-    only = set(args.only or ["clean", "loss", "dup", "corrupt", "silence", "kill", "config"])
+    only = set(args.only or ["clean", "loss", "dup", "corrupt", "silence", "kill", "config", "hostile"])
     t0 = time.time()
     soak = None
     if not args.soak_only:
@@ -820,7 +1044,7 @@ def main(argv: list[str] | None = None) -> int:
             suite.clean_runs()
         steps = [("loss", suite.loss), ("dup", suite.dup_reorder), ("corrupt", suite.corruption),
                  ("silence", suite.silence), ("kill", suite.kill_emulator), ("kill", suite.kill_controller),
-                 ("config", suite.config_matrix)]
+                 ("config", suite.config_matrix), ("hostile", suite.hostile_bus)]
         for key, fn in steps:
             if key in only:
                 fn()
