@@ -106,11 +106,14 @@ def flood_payloads(kind: str, n: int, seed: int, interface: str) -> list:
     return [can.Message(arbitration_id=int(i), data=bytes(d), is_extended_id=ext) for i, d in zip(ids, data)]
 
 
+_STOP: list[int] = []  # set by SIGTERM/SIGINT: the flood ends early and still reports
+
+
 def paced(rate: float, duration: float, total: int | None = None) -> Iterator[int]:
     """Yield how many frames to send now, keeping ``rate`` frames/s (0 = unpaced)."""
     t0 = time.monotonic()
     sent = 0
-    while True:
+    while not _STOP:
         t = time.monotonic() - t0
         if t >= duration or (total is not None and sent >= total):
             return
@@ -219,6 +222,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--count", type=int, default=100, help="rogue: frames")
     ap.add_argument("--gap", type=float, default=0.001, help="rogue / malformed: s between frames")
     a = ap.parse_args(argv)
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda signum, _f: _STOP.append(signum))
     if a.interface == "udp_multicast" and a.port is None:
         ap.error("--port is required with udp_multicast")
     if a.what == "flood":

@@ -519,17 +519,39 @@ class Suite:
         return run_soak(self.out / "soak", seconds, watchdog)
 
     # -- a hostile bus (issue 12): a third node on the group ----------------------------
-    def _hostile_pair(self, name: str, third, duration: float | None = None, ctl_bus=None, emu_bus=None,
-                      wait_operational: bool = True) -> tuple[Pair, dict, dict]:
-        """Pair with ``third(pair)`` run once both are operational (returns its figures)."""
+    def _hostile_pair(self, name: str, third=None, duration: float | None = None, ctl_bus=None, emu_bus=None,
+                      background: list[str] | None = None) -> tuple[Pair, dict, dict]:
+        """Pair with ``third(pair)`` run once both are operational (returns its figures), or
+        with ``background`` (fjr_rt.hostile arguments) running from before the emulator starts
+        until the controller has ended: the whole run under it."""
         p = Pair(self.out / name, duration=duration or self.dur, ctl_bus=ctl_bus or TOLERANT,
                  emu_bus=emu_bus or TOLERANT)
+        bg = None
+        if background:
+            group, port = p.bus[3], int(p.bus[5].split("=")[1])
+            bg = subprocess.Popen([sys.executable, "-m", "fjr_rt.hostile", *background, "--channel", group,
+                                   "--port", str(port), "--duration", "600"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+            time.sleep(1.0)  # flooding before the pair starts
         p.start("emulator")
         time.sleep(0.3)
         p.start("controller")
         fig: dict = {}
-        if not wait_operational or p.wait_event("controller", "state", 120, new="operational"):
+        if third is not None and p.wait_event("controller", "state", 120, new="operational"):
             fig = third(p) or {}
+        ctl = p.procs["controller"]
+        try:
+            ctl.wait(timeout=90.0 + 3.0 * p.duration)
+        except subprocess.TimeoutExpired:
+            pass
+        if bg is not None:
+            bg.send_signal(signal.SIGTERM)
+            try:
+                out, _err = bg.communicate(timeout=30)
+                fig = json.loads(out)
+            except (subprocess.TimeoutExpired, ValueError):
+                bg.kill()
+                bg.communicate()
         st = p.finish()
         return p, st, fig
 
@@ -554,7 +576,7 @@ class Suite:
         return pe.get("p99_us")
 
     def hostile_bus(self) -> None:
-        ref_p, ref_st, _ = self._hostile_pair("hostile-clean", lambda p: None)
+        ref_p, ref_st, _ = self._hostile_pair("hostile-clean")
         ref, _, _ = standard_row("hostile-clean", "none (reference for the rows below)", "watchdog 50 periods",
                                  ref_p.out, self.clean.get("tolerant"), ref_st)
         ref_ctl = Side.load(ref_p.out / "controller")
@@ -565,7 +587,7 @@ class Suite:
         # malformed datagrams, by multicast and by unicast to the port
         def malformed(p: Pair) -> dict:
             time.sleep(0.5)
-            m = self._hostile(p, "malformed", "--repeat", "20", "--gap", "0.005")
+            m = self._hostile(p, "malformed", "--repeat", "20", "--gap", "0.002")
             port = int(p.bus[5].split("=")[1])
             u = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "malformed", "--channel", "127.0.0.1",
                                 "--port", str(port), "--repeat", "5"], capture_output=True, text=True,
@@ -581,16 +603,16 @@ class Suite:
         row.injected = f"{fig.get('multicast', {}).get('total', 0)} + {fig.get('unicast', {}).get('total', 0)} datagrams"
         row.rejected = f"ctl {self._iface(ctl)}; emu {self._iface(emu)}"
         ok = all(s.summary.get("state") == "stopping" for s in (ctl, emu))
-        row.verdict = (f"both ran on ({'no fault' if ok else 'CHECK'}); exits {st}; each rejected datagram an "
-                       f"rx_rejected event (ctl {ctl.count('rx_rejected')}, emu {emu.count('rx_rejected')})")
+        row.verdict = (f"both ran on ({'no fault' if ok else 'CHECK'}); exits {st}; logged as rx_rejected events "
+                       f"(the first 20 per reason in full, then at 10^k): ctl {ctl.count('rx_rejected')}, "
+                       f"emu {emu.count('rx_rejected')}")
         row.figures["hostile"] = fig
         self.add(row)
 
         # foreign-ID floods: 11-bit foreign IDs at 10 000/s and as fast as one sender goes
         for label, kind, rate in (("10k", "std-foreign", 10_000), ("max", "std-foreign", 0)):
             name = f"hostile-flood-foreign-{label}"
-            p, st, fig = self._hostile_pair(name, lambda p, kind=kind, rate=rate: self._hostile(
-                p, "flood", "--ids", kind, "--rate", str(rate), "--duration", str(self.dur + 5)))
+            p, st, fig = self._hostile_pair(name, background=["flood", "--ids", kind, "--rate", str(rate)])
             row, ctl, emu = standard_row(name, "flood of foreign 11-bit IDs (none of the protocol's)",
                                          f"{'as fast as one sender goes' if not rate else f'{rate} frames/s'}: "
                                          f"{fig.get('rate_achieved', '?')} frames/s sent",
@@ -610,16 +632,18 @@ class Suite:
         # own-ID floods (the protocol's IDs, random data: bad CRC): where it fails safe
         for rate in (1_000, 10_000, 0):
             name = f"hostile-flood-own-{rate or 'max'}"
-            p, st, fig = self._hostile_pair(name, lambda p, rate=rate: self._hostile(
-                p, "flood", "--ids", "own-crc", "--rate", str(rate), "--duration", str(self.dur + 5)))
+            p, st, fig = self._hostile_pair(name, background=["flood", "--ids", "own-crc", "--rate", str(rate)])
             row, ctl, emu = standard_row(name, "flood of the protocol's own IDs with random data (bad CRC)",
                                          f"{'as fast as one sender goes' if not rate else f'{rate} frames/s'}: "
                                          f"{fig.get('rate_achieved', '?')} frames/s sent, watchdog 50",
                                          p.out, self.clean.get("tolerant"), st)
             row.injected = f"{fig.get('sent', 0)} frames"
-            safe = ctl.summary.get("state") == "fault" or emu.count("drive_latched")
+            stop = (ctl.first("stop") or {}).get("t", math.inf)  # the emulator latches after the controller stops
+            safe = ctl.summary.get("state") == "fault" or any(
+                e.get("event") == "drive_latched" and e["t"] < stop for e in emu.events)
             p99 = self._p99(ctl)
-            row.verdict = ((f"FAILED SAFE ({ctl.summary.get('fault_reason')})" if safe else "completed")
+            row.verdict = ((f"FAILED SAFE (ctl {ctl.summary.get('fault_reason')}, emu latches "
+                            f"{emu.count('drive_latched')})" if safe else "completed")
                            + f"; ctl p99 period error {p99 or math.nan:.0f} us vs {p99_ref or math.nan:.0f} us; "
                            f"stale ctl {stale_ctl(ctl)}")
             row.figures.update({"flood": fig, "p99_us": p99, "failed_safe": bool(safe)})
@@ -630,7 +654,8 @@ class Suite:
             name = f"hostile-foreign-sender-{policy}"
             bus = {**TOLERANT, "on_foreign_sender": policy}
             p, st, fig = self._hostile_pair(name, lambda p: (time.sleep(0.5), self._hostile(
-                p, "rogue", "--frame", "CMD", "--count", "200", "--gap", "0.002"))[1], ctl_bus=bus)
+                p, "rogue", "--frame", "CMD", "--count", "200", "--gap", "0.002"))[1], ctl_bus=bus,
+                duration=max(self.dur, 8.0))
             ctl0 = Side.load(p.out / "controller")
             first = ctl0.first("foreign_sender")
             row, ctl, emu = standard_row(name, "foreign sender of the controller's CMD ID (CRC-valid, u = 0)",
@@ -653,30 +678,38 @@ class Suite:
             name = f"hostile-memory-{label}"
 
             def third(p: Pair, flood=flood) -> dict:
+                rss0 = {n: rss_kb(pr.pid) for n, pr in p.procs.items()}
                 if flood:
                     fig = self._hostile(p, "flood", "--ids", "ext", "--rate", "0", "--duration", str(seconds))
                 else:
                     time.sleep(seconds)
                     fig = {}
                 fig["rss_kb"] = {n: rss_kb(pr.pid) for n, pr in p.procs.items()}
+                fig["rss_start_kb"] = rss0
                 return fig
 
-            p, st, fig = self._hostile_pair(name, third, duration=seconds + 4.0, ctl_bus=PATIENT, emu_bus=PATIENT)
+            # no mlockall: it maps everything in (and may be refused), hiding the heap's growth
+            nolock = {**PATIENT, "lock_memory": "false"}
+            p, st, fig = self._hostile_pair(name, third, duration=seconds + 4.0, ctl_bus=nolock, emu_bus=nolock)
             sizes = {n: (p.out / n / "summary.json").stat().st_size if (p.out / n / "summary.json").exists() else None
                      for n in ("controller", "emulator")}
             res[label] = {"fig": fig, "summary_bytes": sizes, "status": st, "out": p.out}
         fl, un = res["flooded"], res["unflooded"]
         ctl, emu = Side.load(fl["out"] / "controller"), Side.load(fl["out"] / "emulator")
         d = {n: (fl["fig"]["rss_kb"].get(n) or 0) - (un["fig"]["rss_kb"].get(n) or 0) for n in ("controller", "emulator")}
+        g = {n: (fl["fig"]["rss_kb"].get(n) or 0) - (fl["fig"].get("rss_start_kb", {}).get(n) or 0)
+             for n in ("controller", "emulator")}
         row = Row("hostile-memory", f"{seconds:.0f} s flood of random 29-bit IDs",
                   f"as fast as one sender goes: {fl['fig'].get('rate_achieved', '?')} frames/s sent",
                   behaviour(ctl, emu), f"{fl['fig'].get('sent', 0)} frames",
                   f"ctl {self._iface(ctl)}; emu {self._iface(emu)}", "-",
                   verdict=(f"RSS at the end of the flood minus the unflooded run's at the same time: ctl {d['controller']} kB, "
-                           f"emu {d['emulator']} kB (bound 5120); summary.json ctl {fl['summary_bytes']['controller']} B, "
+                           f"emu {d['emulator']} kB (bound 5120); growth during the flood ctl {g['controller']} kB, "
+                           f"emu {g['emulator']} kB; summary.json ctl {fl['summary_bytes']['controller']} B, "
                            f"emu {fl['summary_bytes']['emulator']} B (bound 65536)"),
                   figures={"flooded": {k: v for k, v in fl.items() if k != "out"},
-                           "unflooded": {k: v for k, v in un.items() if k != "out"}, "rss_delta_kb": d})
+                           "unflooded": {k: v for k, v in un.items() if k != "out"}, "rss_delta_kb": d,
+                           "rss_growth_kb": g})
         self.add(row)
 
     def sighup(self) -> None:

@@ -128,6 +128,14 @@ class GuardedBus(can.BusABC):
         super().shutdown()
         self.bus.shutdown()
 
+    @property
+    def _is_shutdown(self) -> bool:  # shut down when the wrapped bus is (no warning at exit)
+        return self.__dict__.get("_shut", False) or bool(getattr(self.__dict__.get("bus"), "_is_shutdown", False))
+
+    @_is_shutdown.setter
+    def _is_shutdown(self, value: bool) -> None:
+        self.__dict__["_shut"] = value
+
     # -- statistics ------------------------------------------------------------------
     def stats(self) -> dict:
         return {"rejected": sum(self.rejected.values()), "rejected_by_reason": dict(self.rejected),
