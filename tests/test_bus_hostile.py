@@ -252,3 +252,13 @@ def test_fjr_hil_forwards_stop_signals_and_leaves_no_orphan(sig, code, tmp_path)
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def test_on_foreign_sender_is_validated():
+    from fjr_rt.config import ConfigError, config_from_mapping
+    from fjr_rt.runtime.options import runtime_options
+
+    assert runtime_options(config_from_mapping({"bus": {"on_foreign_sender": "fault"}})).on_foreign_sender == "fault"
+    assert runtime_options(config_from_mapping({})).on_foreign_sender == "log"
+    with pytest.raises(ConfigError, match=r"^bus\.on_foreign_sender: must be log or fault, got 'maybe'$"):
+        runtime_options(config_from_mapping({"bus": {"on_foreign_sender": "maybe"}}))
