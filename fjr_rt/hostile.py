@@ -196,6 +196,8 @@ def rogue(interface: str, channel: str, port: int | None, frame: str, count: int
     n = 0
     try:
         for i in range(count):
+            if _STOP:
+                break
             vals = {s: 0 for s in names}
             if "cmd_seq" in vals:
                 vals["cmd_seq"] = i % 1000

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .hil import read_trace
-from .runtime.recorder import read_events
+from .pair import Pair, private_bus, read_json
+from .runtime.recorder import read_events, read_trace
 
 #: Working directory of the child processes (the checkout, so relative config paths resolve).
 REPO = Path(__file__).resolve().parent.parent
@@ -44,17 +44,6 @@ REPO = Path(__file__).resolve().parent.parent
 TS = 0.001
 TOLERANT = {"watchdog_periods": 50}  # 50 ms watchdogs instead of 3 periods (both processes)
 PATIENT = {"watchdog_periods": 200}  # rows about frame classification: ride out scheduling stalls
-_PORT = [0]
-
-
-def bus_args() -> list[str]:
-    """A private udp_multicast group and port for one run."""
-    if not _PORT[0]:
-        _PORT[0] = 20000 + (os.getpid() * 37) % 30000
-    _PORT[0] += 1
-    g = _PORT[0]
-    return ["--interface", "udp_multicast", "--channel", f"239.255.{(g >> 8) & 0xFF}.{g & 0xFF or 1}",
-            "--bus-kwargs", f"port={_PORT[0]}"]
 
 
 def yaml_overlay(path: Path, bus: dict | None) -> list[str]:
@@ -65,87 +54,24 @@ def yaml_overlay(path: Path, bus: dict | None) -> list[str]:
     return ["--config", str(path)]
 
 
-# -- processes -------------------------------------------------------------------------
-class Pair:
-    """Emulator and controller processes of one run (started, killed, restarted by hand)."""
-
-    def __init__(self, out: Path, mode: str = "realtime", duration: float = 3.0,
-                 ctl_fault: str | None = None, emu_fault: str | None = None,
-                 ctl_bus: dict | None = None, emu_bus: dict | None = None, case: int = 1,
-                 user: list[str] | None = None) -> None:
-        self.out = out
-        if out.exists():
-            shutil.rmtree(out)
-        out.mkdir(parents=True)
-        self.bus = bus_args()
-        self.common = self.bus + ["--mode", mode, "--case", str(case)]
-        self.ctl_extra = (yaml_overlay(out / "ctl.yaml", ctl_bus) + (["--fault", ctl_fault] if ctl_fault else [])
-                          + ["--duration", str(duration)])
-        self.emu_extra = yaml_overlay(out / "emu.yaml", emu_bus) + (["--fault", emu_fault] if emu_fault else [])
-        self.user = user or []
-        self.duration = duration
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def start(self, role: str, name: str | None = None) -> subprocess.Popen:
-        name = name or role
-        mod = "fjr_rt.cli.controller" if role == "controller" else "fjr_rt.cli.emulator"
-        extra = self.ctl_extra if role == "controller" else self.emu_extra
-        cmd = [*self.user, sys.executable, "-m", mod, *self.common, "--out", str(self.out / name), *extra]
-        log = open(self.out / f"{name}.stderr", "w")
-        p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, cwd=REPO)
-        self.procs[name] = p
-        return p
-
-    def run(self, timeout: float | None = None) -> dict[str, int]:
-        """The ordinary run: emulator, then controller; wait; stop the emulator."""
-        self.start("emulator")
-        time.sleep(0.3)
-        self.start("controller")
-        return self.finish(timeout)
-
-    def finish(self, timeout: float | None = None) -> dict[str, int]:
-        status = {}
-        limit = timeout or 90.0 + 3.0 * self.duration
-        ctl = self.procs.get("controller")
-        if ctl is not None:
-            try:
-                status["controller"] = ctl.wait(timeout=limit)
-            except subprocess.TimeoutExpired:
-                ctl.send_signal(signal.SIGTERM)
-                status["controller"] = ctl.wait(timeout=15)
-        for name, p in self.procs.items():
-            if name == "controller":
-                continue
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-            try:
-                status[name] = p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                status[name] = p.wait()
-        for name, p in self.procs.items():
-            status.setdefault(name, p.returncode)
-        return status
-
-    def wait_event(self, name: str, event: str, timeout: float, **match) -> dict | None:
-        """Wait until ``name``'s events.jsonl has ``event`` (with fields ``match``)."""
-        end = time.time() + timeout
-        path = self.out / name / "events.jsonl"
-        while time.time() < end:
-            for e in read_events(path):
-                if e.get("event") == event and all(e.get(k) == v for k, v in match.items()):
-                    return e
-            if any(p.poll() is not None for p in self.procs.values() if p is self.procs.get(name)):
-                return None
-            time.sleep(0.05)
-        return None
+# -- processes (the pair harness, fjr_rt.pair) -------------------------------------------
+def make_pair(out: Path, mode: str = "realtime", duration: float = 3.0,
+              ctl_fault: str | None = None, emu_fault: str | None = None,
+              ctl_bus: dict | None = None, emu_bus: dict | None = None, case: int = 1) -> Pair:
+    """The processes of one row's run on a private udp_multicast bus, in a fresh ``out``;
+    outputs in ``out/<name>.stderr``. Start them with ``start_both()`` or one by one."""
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    ctl = (yaml_overlay(out / "ctl.yaml", ctl_bus) + (["--fault", ctl_fault] if ctl_fault else [])
+           + ["--duration", str(duration)])
+    emu = yaml_overlay(out / "emu.yaml", emu_bus) + (["--fault", emu_fault] if emu_fault else [])
+    return Pair(out, private_bus(), mode=mode, case=case, controller_args=ctl, emulator_args=emu)
 
 
-def read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
+def time_limit(duration: float) -> float:
+    """How long a row's controller may run before it is stopped, s."""
+    return 90.0 + 3.0 * duration
 
 
 # -- figures ---------------------------------------------------------------------------
@@ -356,8 +282,8 @@ class Suite:
 
     def pair(self, name: str, **kw) -> tuple[Pair, dict]:
         kw.setdefault("duration", self.dur)
-        p = Pair(self.out / name, **kw)
-        return p, p.run()
+        p = make_pair(self.out / name, **kw)
+        return p, p.run(time_limit(kw["duration"]))
 
     # clean baselines
     def clean_runs(self) -> None:
@@ -381,8 +307,8 @@ class Suite:
                     row, ctl, emu = standard_row(
                         name, f"frame loss {arrow}", f"{r:.0%}, watchdog {'3' if bus is None else '50'} periods",
                         p.out, self.clean.get(label), st)
-                    ok = ctl.summary.get("state") in ("fault", "stopping") and emu.summary
-                    row.verdict = ("completed" if ctl.summary.get("state") == "stopping" else
+                    ok = ctl.summary.get("state") in ("fault", "stopped") and emu.summary
+                    row.verdict = ("completed" if ctl.summary.get("state") == "stopped" else
                                    "failed safe (designed watchdog)" if ok else "CHECK: no summary")
                     self.add(row)
 
@@ -449,23 +375,20 @@ class Suite:
     def kill_emulator(self) -> None:
         for label, wd in (("feedback-timeout", 50), ("peer-restart", 120_000)):
             name = f"kill-emulator-{label}"
-            p = Pair(self.out / name, duration=150.0, ctl_bus={"watchdog_periods": wd}, emu_bus=TOLERANT)
-            p.start("emulator")
-            time.sleep(0.3)
-            p.start("controller")
-            e = p.wait_event("emulator", "run_started", 120)
+            p = make_pair(self.out / name, duration=150.0, ctl_bus={"watchdog_periods": wd}, emu_bus=TOLERANT)
+            emu0, ctl_p = p.start_both()
+            e = emu0.wait_event("run_started", 120)
             time.sleep(1.0)
             onset = time.time()
-            p.procs["emulator"].kill()
-            p.start("emulator", "emulator2")
+            emu0.kill()
+            emu2_p = p.start("emulator", "emulator2")
             # the restarted emulator takes seconds to start here; give it time, then stop the run
-            up = p.wait_event("emulator2", "start", 120)
+            up = emu2_p.wait_event("start", 120)
             end = time.time() + 3.0
-            while time.time() < end and p.procs["controller"].poll() is None:
+            while time.time() < end and ctl_p.alive():
                 time.sleep(0.1)
-            if p.procs["controller"].poll() is None:
-                p.procs["controller"].send_signal(signal.SIGTERM)
-            st = p.finish()
+            ctl_p.signal(signal.SIGTERM)
+            st = p.finish(time_limit(150.0))
             row, ctl, emu = standard_row(name, "emulator killed (SIGKILL) and restarted mid-run",
                                          f"ctl watchdog {wd} periods ({wd * TS:g} s)", p.out,
                                          self.clean.get("tolerant"), st, onset=onset if e else None)
@@ -491,16 +414,15 @@ class Suite:
 
     def kill_controller(self) -> None:
         name = "kill-controller"
-        p = Pair(self.out / name, duration=12.0, ctl_bus={"watchdog_periods": 50, "on_drive_fault": "reenable"})
-        p.start("emulator")
-        time.sleep(0.3)
-        p.start("controller")
-        e = p.wait_event("emulator", "run_started", 90)
+        p = make_pair(self.out / name, duration=12.0,
+                      ctl_bus={"watchdog_periods": 50, "on_drive_fault": "reenable"})
+        emu_p, ctl_p = p.start_both()
+        e = emu_p.wait_event("run_started", 90)
         time.sleep(1.5)
         onset = time.time()
-        p.procs["controller"].kill()
+        ctl_p.kill()
         time.sleep(1.0)
-        st = p.finish()
+        st = p.finish(time_limit(12.0))
         row, ctl, emu = standard_row(name, "controller killed (SIGKILL) mid-run", "emu watchdog 3 periods",
                                      p.out, self.clean.get("tolerant"), st, onset=onset if e else None)
         row.verdict = check_controller_kill(p.out, emu, onset)
@@ -520,28 +442,25 @@ class Suite:
 
     # -- a hostile bus (issue 12): a third node on the group ----------------------------
     def _hostile_pair(self, name: str, third=None, duration: float | None = None, ctl_bus=None, emu_bus=None,
-                      background: list[str] | None = None) -> tuple[Pair, dict, dict]:
+                      background: list[str] | None = None, keep_third: bool = False) -> tuple[Pair, dict, dict]:
         """Pair with ``third(pair)`` run once both are operational (returns its figures), or
         with ``background`` (fjr_rt.hostile arguments) running from before the emulator starts
         until the controller has ended: the whole run under it."""
-        p = Pair(self.out / name, duration=duration or self.dur, ctl_bus=ctl_bus or TOLERANT,
-                 emu_bus=emu_bus or TOLERANT)
+        dur = duration or self.dur
+        p = make_pair(self.out / name, duration=dur, ctl_bus=ctl_bus or TOLERANT, emu_bus=emu_bus or TOLERANT)
         bg = None
         if background:
-            group, port = p.bus[3], int(p.bus[5].split("=")[1])
-            bg = subprocess.Popen([sys.executable, "-m", "fjr_rt.hostile", *background, "--channel", group,
-                                   "--port", str(port), "--duration", "600"],
+            bg = subprocess.Popen([sys.executable, "-m", "fjr_rt.hostile", *background, "--channel", p.bus.channel,
+                                   "--port", str(p.bus.port), "--duration", "600"],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
             time.sleep(1.0)  # flooding before the pair starts
-        p.start("emulator")
-        time.sleep(0.3)
-        p.start("controller")
+        _emu, ctl = p.start_both()
         fig: dict = {}
-        if third is not None and p.wait_event("controller", "state", 120, new="operational"):
-            fig = third(p) or {}
-        ctl = p.procs["controller"]
+        third_fig: dict = {}
+        if third is not None and ctl.wait_event("state", 120, new="operational"):
+            third_fig = fig = third(p) or {}
         try:
-            ctl.wait(timeout=90.0 + 3.0 * p.duration)
+            ctl.wait(time_limit(dur))
         except subprocess.TimeoutExpired:
             pass
         if bg is not None:
@@ -552,13 +471,15 @@ class Suite:
             except (subprocess.TimeoutExpired, ValueError):
                 bg.kill()
                 bg.communicate()
-        st = p.finish()
+        st = p.finish(time_limit(dur))
+        p.cleanup()
+        if keep_third and background:
+            fig["third"] = third_fig
         return p, st, fig
 
     def _hostile(self, p: Pair, *args: str, timeout: float = 700) -> dict:
-        group, port = p.bus[3], int(p.bus[5].split("=")[1])
-        out = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", *args, "--channel", group,
-                              "--port", str(port)], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+        out = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", *args, "--channel", p.bus.channel,
+                              "--port", str(p.bus.port)], capture_output=True, text=True, timeout=timeout, cwd=REPO)
         try:
             return json.loads(out.stdout)
         except ValueError:
@@ -588,7 +509,7 @@ class Suite:
         def malformed(p: Pair) -> dict:
             time.sleep(0.5)
             m = self._hostile(p, "malformed", "--repeat", "20", "--gap", "0.002")
-            port = int(p.bus[5].split("=")[1])
+            port = p.bus.port
             u = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "malformed", "--channel", "127.0.0.1",
                                 "--port", str(port), "--repeat", "5"], capture_output=True, text=True,
                                timeout=120, cwd=REPO)
@@ -602,7 +523,7 @@ class Suite:
                                      p.out, self.clean.get("tolerant"), st)
         row.injected = f"{fig.get('multicast', {}).get('total', 0)} + {fig.get('unicast', {}).get('total', 0)} datagrams"
         row.rejected = f"ctl {self._iface(ctl)}; emu {self._iface(emu)}"
-        ok = all(s.summary.get("state") == "stopping" for s in (ctl, emu))
+        ok = all(s.summary.get("state") in ("stopping", "stopped") for s in (ctl, emu))
         row.verdict = (f"both ran on ({'no fault' if ok else 'CHECK'}); exits {st}; logged as rx_rejected events "
                        f"(the first 20 per reason in full, then at 10^k): ctl {ctl.count('rx_rejected')}, "
                        f"emu {emu.count('rx_rejected')}")
@@ -649,55 +570,64 @@ class Suite:
             row.figures.update({"flood": fig, "p99_us": p99, "failed_safe": bool(safe)})
             self.add(row)
 
-        # foreign sender of the controller's IDs (CRC-valid CMD frames from a third node)
-        for policy in ("log", "fault"):
-            name = f"hostile-foreign-sender-{policy}"
-            bus = {**TOLERANT, "on_foreign_sender": policy}
-            p, st, fig = self._hostile_pair(name, lambda p: (time.sleep(0.5), self._hostile(
-                p, "rogue", "--frame", "CMD", "--count", "200", "--gap", "0.002"))[1], ctl_bus=bus,
-                duration=max(self.dur, 8.0))
-            ctl0 = Side.load(p.out / "controller")
-            first = ctl0.first("foreign_sender")
-            row, ctl, emu = standard_row(name, "foreign sender of the controller's CMD ID (CRC-valid, u = 0)",
-                                         f"200 frames, 2 ms apart; on_foreign_sender: {policy}", p.out,
-                                         self.clean.get("tolerant"), st, onset=first["t"] if first else None)
-            fs = ctl.summary.get("foreign_sender") or {}
-            row.injected = f"{fig.get('sent', 0)} rogue CMD"
-            row.verdict = (f"ctl counted {fs.get('frames', 0)} of {fig.get('sent', 0)} (frames.log has every one, "
-                           f"{ctl.count('foreign_sender')} events); ctl {ctl.summary.get('state')} "
-                           f"({ctl.summary.get('fault_reason')})")
-            row.figures["rogue"] = fig
-            self.add(row)
+        self.foreign_sender()
 
         self.sighup()
         self.fjr_hil_stopped()
+
+    def foreign_sender(self) -> None:
+        """CRC-valid CMD frames (the controller's ID) from a third node, every 10 ms over the
+        whole run (started before the pair: the processes take seconds to start here)."""
+        for policy in ("log", "fault"):
+            name = f"hostile-foreign-sender-{policy}"
+            bus = {**TOLERANT, "on_foreign_sender": policy}
+            p, st, fig = self._hostile_pair(name, ctl_bus=bus, duration=max(self.dur, 8.0),
+                                            background=["rogue", "--frame", "CMD", "--count", "100000",
+                                                        "--gap", "0.01"])
+            ctl0 = Side.load(p.out / "controller")
+            first = ctl0.first("foreign_sender")
+            row, ctl, emu = standard_row(name, "foreign sender of the controller's CMD ID (CRC-valid, u = 0, "
+                                         "enable = 0)", f"every 10 ms over the run; on_foreign_sender: {policy}",
+                                         p.out, self.clean.get("tolerant"), st, onset=first["t"] if first else None)
+            fs = ctl.summary.get("foreign_sender") or {}
+            cmd_id = f"{0x201:X}#"
+            logged = sum(1 for line in open(p.out / "controller" / "frames.log") if f" {cmd_id}" in line) \
+                if (p.out / "controller" / "frames.log").exists() else 0
+            extra = logged - (ctl.summary.get("frames_sent") or {}).get("CMD", 0)
+            row.injected = f"{fig.get('sent', 0)} rogue CMD (over the whole run)"
+            row.verdict = (f"ctl counted {fs.get('frames', 0)} foreign-sender frames while it ran; its frames.log "
+                           f"holds {extra} CMD frames it did not send; {ctl.count('foreign_sender')} events; "
+                           f"ctl {ctl.summary.get('state')} ({ctl.summary.get('fault_reason')})")
+            row.figures.update({"rogue": fig, "logged_foreign": extra})
+            self.add(row)
 
     def flood_memory(self, seconds: float) -> None:
         res = {}
         for label, flood in (("unflooded", False), ("flooded", True)):
             name = f"hostile-memory-{label}"
 
-            def third(p: Pair, flood=flood) -> dict:
+            def third(p: Pair) -> dict:
+                time.sleep(2.0)
                 rss0 = {n: rss_kb(pr.pid) for n, pr in p.procs.items()}
-                if flood:
-                    fig = self._hostile(p, "flood", "--ids", "ext", "--rate", "0", "--duration", str(seconds))
-                else:
-                    time.sleep(seconds)
-                    fig = {}
-                fig["rss_kb"] = {n: rss_kb(pr.pid) for n, pr in p.procs.items()}
-                fig["rss_start_kb"] = rss0
-                return fig
+                time.sleep(seconds)
+                return {"rss_kb": {n: rss_kb(pr.pid) for n, pr in p.procs.items()}, "rss_start_kb": rss0}
 
-            # no mlockall: it maps everything in (and may be refused), hiding the heap's growth
+            # no mlockall: it maps everything in (and may be refused), hiding the heap's growth;
+            # the flood runs from before the pair starts until the controller ends
             nolock = {**PATIENT, "lock_memory": "false"}
-            p, st, fig = self._hostile_pair(name, third, duration=seconds + 4.0, ctl_bus=nolock, emu_bus=nolock)
+            fig: dict = {}
+            p, st, flood_fig = self._hostile_pair(name, third, duration=seconds + 8.0, ctl_bus=nolock,
+                                                  emu_bus=nolock,
+                                                  background=["flood", "--ids", "ext", "--rate", "0"] if flood else None,
+                                                  keep_third=True)
+            fig = {**flood_fig.pop("third", {}), **flood_fig}
             sizes = {n: (p.out / n / "summary.json").stat().st_size if (p.out / n / "summary.json").exists() else None
                      for n in ("controller", "emulator")}
             res[label] = {"fig": fig, "summary_bytes": sizes, "status": st, "out": p.out}
         fl, un = res["flooded"], res["unflooded"]
         ctl, emu = Side.load(fl["out"] / "controller"), Side.load(fl["out"] / "emulator")
-        d = {n: (fl["fig"]["rss_kb"].get(n) or 0) - (un["fig"]["rss_kb"].get(n) or 0) for n in ("controller", "emulator")}
-        g = {n: (fl["fig"]["rss_kb"].get(n) or 0) - (fl["fig"].get("rss_start_kb", {}).get(n) or 0)
+        d = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (un["fig"].get("rss_kb", {}).get(n) or 0) for n in ("controller", "emulator")}
+        g = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (fl["fig"].get("rss_start_kb", {}).get(n) or 0)
              for n in ("controller", "emulator")}
         row = Row("hostile-memory", f"{seconds:.0f} s flood of random 29-bit IDs",
                   f"as fast as one sender goes: {fl['fig'].get('rate_achieved', '?')} frames/s sent",
@@ -719,9 +649,9 @@ class Suite:
         def hup(p: Pair) -> dict:
             time.sleep(1.0)
             times["t"] = time.time()
-            p.procs["controller"].send_signal(signal.SIGHUP)
+            p.procs["controller"].signal(signal.SIGHUP)
             p.procs["controller"].wait(30)
-            p.procs["emulator"].send_signal(signal.SIGHUP)
+            p.procs["emulator"].signal(signal.SIGHUP)
             return {"sent": time.time()}
 
         p, st, fig = self._hostile_pair(name, hup, duration=60.0)
@@ -946,14 +876,12 @@ def run_soak(out: Path, seconds: float, watchdog: int = 1000) -> dict:
     load = subprocess.Popen(load_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         wd = {"watchdog_periods": watchdog}
-        p = Pair(out, duration=seconds, ctl_bus=wd, emu_bus=wd)
-        p.start("emulator")
-        time.sleep(0.3)
-        p.start("controller")
+        p = make_pair(out, duration=seconds, ctl_bus=wd, emu_bus=wd)
+        emu_p, ctl_p = p.start_both()
         samples = []
         t0 = time.time()
-        while p.procs["controller"].poll() is None and time.time() - t0 < seconds + 180:
-            samples.append((time.time() - t0, rss_kb(p.procs["controller"].pid), rss_kb(p.procs["emulator"].pid)))
+        while ctl_p.alive() and time.time() - t0 < seconds + 180:
+            samples.append((time.time() - t0, rss_kb(ctl_p.pid), rss_kb(emu_p.pid)))
             time.sleep(5.0)
         st = p.finish(timeout=60)
     finally:
@@ -1033,7 +961,8 @@ def merge(out: Path, sources: list[Path], soak_json: Path | None) -> None:
             if (run / "controller").exists():
                 ctl, emu = Side.load(run / "controller"), Side.load(run / "emulator")
                 row.did = behaviour(ctl, emu)
-                row.injected = injected(ctl, emu)[0]
+                if not row.name.startswith("hostile-"):  # a third node's traffic is not the fault layer's
+                    row.injected = injected(ctl, emu)[0]
             if row.name == "kill-controller" and (run / "emulator").exists() and row.figures.get("onset"):
                 row.verdict = check_controller_kill(run, Side.load(run / "emulator"), row.figures["onset"])
             rows[row.name] = row
@@ -1077,7 +1006,8 @@ def main(argv: list[str] | None = None) -> int:
             suite.clean_runs()
         steps = [("loss", suite.loss), ("dup", suite.dup_reorder), ("corrupt", suite.corruption),
                  ("silence", suite.silence), ("kill", suite.kill_emulator), ("kill", suite.kill_controller),
-                 ("config", suite.config_matrix), ("hostile", suite.hostile_bus)]
+                 ("config", suite.config_matrix), ("hostile", suite.hostile_bus),
+                 ("hostile-memory", lambda: suite.flood_memory(30.0)), ("hostile-sender", suite.foreign_sender)]
         for key, fn in steps:
             if key in only:
                 fn()

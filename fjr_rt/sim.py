@@ -15,7 +15,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from plant_emulator.numba_cache import cached_njit
 
 from plant_emulator.dynamics import inside_envelope, rk4_period_work
 from plant_emulator.params import N_STATES, pack_plant
@@ -80,18 +82,20 @@ ST_MEAN_U2, ST_MEAN_DU, ST_MAX_E1, ST_MAX_E2, ST_SAT = range(5)
 N_STATS = 5
 
 
-@njit(cache=True)
+@cached_njit
 def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace):
     """Run ``steps`` control periods; fill ``trace`` (steps + 1, N_TRACE) if it has rows.
 
     Returns (cost CF, steps completed, diverged flag). CF = (1/T) sum Ts (E1^2 + E2^2)
-    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts.
+    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts. A state leaving the
+    envelope or a non-finite controller output (command or theta_md) is divergence: the
+    cost is DIVERGED_COST.
     """
     return closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace,
                             np.zeros(0))
 
 
-@njit(cache=True)
+@cached_njit
 def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace, stats):
     """:func:`closed_loop_kernel`, also filling ``stats`` (ST_* layout) if it has N_STATS entries."""
     x = x0.copy()
@@ -146,6 +150,12 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
         if want_stats:
             max_e1 = max(max_e1, abs(e1))
             max_e2 = max(max_e2, abs(e2))
+        # a non-finite controller output (e.g. gains so large the state overflows) is
+        # divergence, not a silent 0 V on the bus
+        if not (math.isfinite(u[0]) and math.isfinite(u[1])
+                and math.isfinite(diag[0, D_THETA_MD]) and math.isfinite(diag[1, D_THETA_MD])):
+            diverged = True
+            break
         if k == steps:
             break
         acc += ts * (e1 * e1 + e2 * e2)
@@ -173,7 +183,7 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
     return acc / total, steps, False
 
 
-@njit(cache=True, parallel=True)
+@cached_njit(parallel=True)
 def cost_batch_kernel(gains, x0, p, cp, kind, steps, substeps, q, quant, amp, half_period):
     """CF for each row (kp, kd, ki) of ``gains``, in parallel over rows (deterministic per row)."""
     n = gains.shape[0]
@@ -195,7 +205,7 @@ class Trace:
     """A closed-loop run sampled at the control period (columns: :data:`TRACE_COLUMNS`)."""
 
     data: np.ndarray  # (n, N_TRACE)
-    cost: float  # CF of SYSTEM.md §5
+    cost: float  # CF of docs/model.md §5
     diverged: bool
     config: Config
 

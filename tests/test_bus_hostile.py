@@ -106,7 +106,7 @@ def test_malformed_datagrams_are_rejected_and_the_pair_runs_on(procs, tmp_path):
     assert emu.wait(scaled(30)) == 0, emu.stderr()
     for p in (ctl, emu):
         s = p.summary()
-        assert s["state"] == "stopping" and s["fault_reason"] is None, s
+        assert s["state"] == "stopped" and s["fault_reason"] is None, s
         iface = s["interface"]
         for reason, n in MALFORMED_REJECTS.items():
             assert iface["rejected_by_reason"].get(reason, 0) >= rounds * n, iface
@@ -211,15 +211,12 @@ def _pids_alive(pids) -> list[int]:
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 129)])
 def test_fjr_hil_forwards_stop_signals_and_leaves_no_orphan(sig, code, tmp_path):
-    b = new_bus()
     cfg = bus_overlay(tmp_path / "bus.yaml", watchdog_periods=1000, startup_timeout=scaled(60.0))
     out = tmp_path / "hil"
-    env = {**os.environ, "CAN_INTERFACE": "udp_multicast"}
-    code_ = ("import sys; from fjr_rt.cli.hil import main; import fjr_rt.hil as h; "
-             f"h.default_bus_args = lambda port=None: {b.args!r}; sys.exit(main(sys.argv[1:]))")
-    p = subprocess.Popen([sys.executable, "-c", code_, "--case", "1", "--mode", "realtime", "--duration", "60",
-                          "--config", str(cfg), "--out", str(out)],
-                         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    # fjr-hil picks its own bus (vcan0, else a private udp_multicast group)
+    p = subprocess.Popen([sys.executable, "-m", "fjr_rt.cli.hil", "--case", "1", "--mode", "realtime",
+                          "--duration", "60", "--config", str(cfg), "--out", str(out)],
+                         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)  # only fjr-hil gets the signal (not a terminal's group)
     try:
         def children():
@@ -244,7 +241,7 @@ def test_fjr_hil_forwards_stop_signals_and_leaves_no_orphan(sig, code, tmp_path)
         assert f"stopped by {sig.name}" in stderr, stderr
         for role in ("controller", "emulator"):
             s = json.loads((out / role / "summary.json").read_text())
-            assert s["stop_signal"] == sig.name and s["state"] == "stopping", s
+            assert s["stop_signal"] == sig.name and s["state"] == "stopped", s
         e = json.loads((out / "emulator" / "summary.json").read_text())
         assert e["drive_at_stop"]["u"] == [0.0, 0.0] and e["drive_at_stop"]["enabled"] is False
         assert "record" in stdout
@@ -260,5 +257,5 @@ def test_on_foreign_sender_is_validated():
 
     assert runtime_options(config_from_mapping({"bus": {"on_foreign_sender": "fault"}})).on_foreign_sender == "fault"
     assert runtime_options(config_from_mapping({})).on_foreign_sender == "log"
-    with pytest.raises(ConfigError, match=r"^bus\.on_foreign_sender: must be log or fault, got 'maybe'$"):
+    with pytest.raises(ConfigError, match=r"^bus\.on_foreign_sender: must be one of log, fault, got 'maybe'$"):
         runtime_options(config_from_mapping({"bus": {"on_foreign_sender": "maybe"}}))

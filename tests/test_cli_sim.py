@@ -17,9 +17,9 @@ BAD = {
     "duplicate": ("controller:\n  ts: 0.001\n  ts: 0.002\n", "controller.ts", "duplicate key"),
     "python_tag": ("controller: !!python/object/apply:os.system [echo pwned]\n", "controller",
                    "unsupported YAML tag"),
-    "negative_mass": ("plant:\n  links:\n    m2: -8.0\n", "plant.links.m2", "must be > 0"),
+    "negative_mass": ("plant:\n  links:\n    m2: -8.0\n", "plant.links.m2", "must be in (0, 1e4]"),
     "negative_inductance": ("plant:\n  motor:\n    L: [0.001, -0.001]\n", "plant.motor.L",
-                            "must be > 0"),
+                            "must be in (0, 10]"),
 }
 
 
@@ -88,7 +88,7 @@ def test_case1_trace_columns_and_cost(case1_run):
     t = col["t"]
     assert t[0] == 0.0 and t[-1] == pytest.approx(20.0) and len(t) == 20001
     np.testing.assert_allclose(col["E1"], col["theta_d1"] - col["theta1"], atol=1e-8)
-    # CF of SYSTEM.md §5 recomputed from the E columns (rectangle rule on t_0 .. t_{N-1})
+    # CF of docs/model.md §5 recomputed from the E columns (rectangle rule on t_0 .. t_{N-1})
     ts = t[1] - t[0]
     cf = ((col["E1"][:-1] ** 2 + col["E2"][:-1] ** 2).sum() * ts) / (t[-1] - t[0])
     printed = float(re.search(r"^\s+CF\s+([0-9.]+)", proc.stdout, re.M).group(1))

@@ -110,7 +110,7 @@ def _p99(summary: dict) -> float:
 
 
 def _run_pair(base, vcan_channel, guest_timeout, run_for: float, flood_rate: float | None):
-    wd = 2000 if IN_GUEST else 200
+    wd = 100_000 if IN_GUEST else 200  # the emulated guest stalls for seconds: no watchdog fault there
     cfg = overlay(base / "bus.yaml", watchdog_periods=wd, startup_timeout=guest_timeout(10))
     flood = None
     if flood_rate:
@@ -125,7 +125,8 @@ def _run_pair(base, vcan_channel, guest_timeout, run_for: float, flood_rate: flo
         wait_until(lambda: ctl.event("state", new="operational"), guest_timeout(10), "operational", nodes)
         time.sleep(run_for)
         ctl.popen.send_signal(signal.SIGTERM)
-        assert ctl.wait(timeout=guest_timeout(3)) == 0, ctl.tail()
+        status = ctl.wait(timeout=guest_timeout(3))
+        assert status == 0, f"controller exit {status}: {ctl.summary().get('fault_reason')}\n{ctl.tail(1500)}"
         emu.popen.send_signal(signal.SIGTERM)
         assert emu.wait(timeout=guest_timeout(3)) == 0, emu.tail()
         rate = None
@@ -145,7 +146,7 @@ def _run_pair(base, vcan_channel, guest_timeout, run_for: float, flood_rate: flo
 
 
 def test_foreign_flood_does_not_disturb_the_realtime_loop(vcan_channel, tmp_path, guest_timeout, vcan_report):
-    run_for = 10.0 if IN_GUEST else 5.0
+    run_for = 5.0
     (tmp_path / "clean").mkdir()
     (tmp_path / "flood").mkdir()
     c0, e0, _ = _run_pair(tmp_path / "clean", vcan_channel, guest_timeout, run_for, None)
@@ -159,5 +160,5 @@ def test_foreign_flood_does_not_disturb_the_realtime_loop(vcan_channel, tmp_path
                 f"controller p99 period error {_p99(c1):.0f} us vs {_p99(c0):.0f} us unflooded = {ratio:.2f}x; "
                 f"cycles {c1['timing']['cycles']} vs {c0['timing']['cycles']}, skipped "
                 f"{c1['timing']['skipped_periods']} vs {c0['timing']['skipped_periods']}")
-    assert c1["state"] == c0["state"] == "stopping", (c0["state"], c1["state"])
+    assert c1["state"] == c0["state"] == "stopped", (c0["state"], c1["state"])
     assert ratio <= 1.5, f"p99 period error under the flood {ratio:.2f}x the unflooded run's (bound 1.5x)"
