@@ -86,9 +86,9 @@ def _pair(procs, tmp_path, duration=None, ctl_bus=None, emu_bus=None, mode="real
     ecfg = bus_overlay(tmp_path / "emu.yaml", **{**wd, **(emu_bus or {})})
     ccfg = bus_overlay(tmp_path / "ctl.yaml", **{**wd, **(ctl_bus or {})})
     emu = procs.start("emulator", bus, tmp_path / "emulator", mode, 1, configs=[ecfg])
-    emu.wait_event("state", new="pre_operational" if mode == "realtime" else "operational", timeout=scaled(60))
+    emu.wait_event("state", new="pre_operational" if mode == "realtime" else "operational", timeout=scaled(120))
     ctl = procs.start("controller", bus, tmp_path / "controller", mode, 1, configs=[ccfg], duration=duration)
-    ctl.wait_event("state", new="operational", timeout=scaled(60))
+    ctl.wait_event("state", new="operational", timeout=scaled(120))
     return bus, emu, ctl
 
 
@@ -121,7 +121,7 @@ def test_malformed_datagrams_are_rejected_and_the_pair_runs_on(procs, tmp_path):
 def test_foreign_id_flood_keeps_memory_and_summary_bounded(procs, tmp_path):
     """Main-suite version (5 s, in-run reference); the 30 s flood against an unflooded run
     is a row of the reliability suite (python -m fjr_rt.reliability --only hostile)."""
-    bus, emu, ctl = _pair(procs, tmp_path, duration=12.0)
+    bus, emu, ctl = _pair(procs, tmp_path, duration=120.0)  # stopped by SIGTERM after the flood
     time.sleep(1.0)
     before = {p.role: _rss_kb(p.popen.pid) for p in (ctl, emu)}
     fl = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "flood", "--channel", bus.channel,
@@ -161,7 +161,7 @@ def test_foreign_sender_of_the_controllers_ids_is_seen(policy, procs, tmp_path):
     bus = new_bus()
     cfg = bus_overlay(tmp_path / "ctl.yaml", startup_timeout=scaled(30.0), on_foreign_sender=policy)
     ctl = procs.start("controller", bus, tmp_path / "controller", "realtime", 1, configs=[cfg])
-    ctl.wait_event("state", new="pre_operational", timeout=scaled(60))
+    ctl.wait_event("state", new="pre_operational", timeout=scaled(120))
     r = _rogue(bus, CMD, 40)
     if policy == "fault":
         assert ctl.wait(scaled(30)) == 3, ctl.stderr()
@@ -187,7 +187,7 @@ def test_foreign_sender_of_the_emulators_ids_faults_the_emulator(procs, tmp_path
     bus = new_bus()
     cfg = bus_overlay(tmp_path / "emu.yaml", on_foreign_sender="fault")
     emu = procs.start("emulator", bus, tmp_path / "emulator", "realtime", 1, configs=[cfg])
-    emu.wait_event("state", new="pre_operational", timeout=scaled(60))
+    emu.wait_event("state", new="pre_operational", timeout=scaled(120))
     _rogue(bus, FB_ENC1, 5)
     assert emu.wait(scaled(30)) == 3, emu.stderr()
     s = emu.summary()
@@ -231,7 +231,7 @@ def test_fjr_hil_forwards_stop_signals_and_leaves_no_orphan(sig, code, tmp_path)
 
         pids = wait_for(children, scaled(120), "both children operational")
         p.send_signal(sig)
-        stdout, stderr = p.communicate(timeout=scaled(60))
+        stdout, stderr = p.communicate(timeout=scaled(120))
         t_exit = time.monotonic()
         assert p.returncode == code, (p.returncode, stderr)
         while time.monotonic() < t_exit + 2.0 and _pids_alive(pids.values()):

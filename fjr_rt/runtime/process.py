@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli.common import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
+from ..front import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
 from ..config import ConfigError, check_run_length, load_config
 from ..protocol import Protocol
 from ..protocol.busload import bus_load
@@ -118,6 +118,15 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
             ns.channel = opts.channel
         bcfg = bus_config(ns)
         fault_specs = list(args.fault)
+        key = None
+        if opts.auth_key_file:
+            from ..protocol.secoc import AuthKeyError, load_key
+
+            try:
+                key = load_key(opts.auth_key_file)
+            except AuthKeyError as exc:
+                raise ConfigError(f"bus.auth_key_file: {exc}") from None
+            bcfg["fd"] = True  # authenticated frames are CAN FD (16 bytes)
         if fault_specs:
             from ..faults import parse_fault_spec
 
@@ -157,6 +166,11 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
             rec.event("stop", state="boot", signal=name)
             rec.close()
             raise
+        if key is not None:
+            node.enable_auth(key)
+            del key
+        rec.event("auth", enabled=node.auth is not None,
+                  key_file=opts.auth_key_file or None)  # the file's name, never its content
         node.install_signal_handlers()
         if args.mode == "realtime" and not args.no_rt:
             granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
@@ -169,7 +183,8 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
         rec.event("realtime", **granted)
         print(f"{prog}: {args.mode} on {describe(bcfg)}, record in {out}; "
               + ", ".join(f"{k}: {v}" for k, v in granted.items()), file=sys.stderr, flush=True)
-        if role == "emulator":
+        node.announce = not args.quiet
+        if role == "emulator" and not args.quiet:
             print(f"{prog}: waiting for a controller (fjr-controller with the same bus arguments); "
                   "Ctrl-C stops", file=sys.stderr, flush=True)
         status = node.run()
@@ -182,7 +197,10 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
             pass
     if not args.quiet:
         print(node.timing_report(), file=sys.stderr, flush=True)
-    if node.fault_reason:
+    if node.fault_reason == "drive_owned":
+        print(f"{prog}: refused: another controller owns this drive (FAULT: drive_owned)",
+              file=sys.stderr, flush=True)
+    elif node.fault_reason:
         why = getattr(node, "fault_why", None)
         hint = FAULT_HINTS.get(node.fault_reason)
         print(f"{prog}: FAULT: {node.fault_reason}" + (f" ({why})" if why else "")
