@@ -56,10 +56,16 @@ def describe(config: dict[str, Any]) -> str:
     return f"{config['interface']}:{config['channel']}{tail}"
 
 
-def open_bus(config: dict[str, Any]) -> can.BusABC:
-    """Open the bus; failure is a one-line ConfigError naming the interface and channel."""
+def open_bus(config: dict[str, Any], accept_ids: Any = None) -> can.BusABC:
+    """Open the bus; failure is a one-line ConfigError naming the interface and channel.
+
+    ``accept_ids`` (11-bit IDs): kernel filters from the start on SocketCAN (``can_filters``
+    applied right after the socket is bound), so a flood of other IDs never queues up."""
+    extra: dict[str, Any] = {}
+    if accept_ids is not None and config.get("interface") == "socketcan":
+        extra["can_filters"] = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(accept_ids)]
     try:
-        return can.Bus(**config)
+        return can.Bus(**config, **extra)
     except Exception as exc:  # noqa: BLE001 - report any backend failure in one line
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ConfigError(f"bus {describe(config)}: cannot open ({msg})") from None

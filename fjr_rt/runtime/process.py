@@ -133,7 +133,7 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
             spec = parse_fault_spec(",".join(fault_specs))
         check_out_dir(out)
         try:
-            bus = open_bus(bcfg)
+            bus = open_bus(bcfg, Protocol().by_id)
         except ConfigError as exc:
             raise ConfigError(f"{exc}; {BUS_HINT}" if bcfg.get("interface") == "socketcan" else str(exc)) from None
         # innermost: kernel filters / pre-decode ID filter, interface rejects, echo matching
