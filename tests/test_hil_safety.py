@@ -370,9 +370,11 @@ def _start_pair(procs, bus, tmp_path, mode: str, emu_bus: dict, ctl_bus: dict, d
 
 
 @pytest.mark.parametrize("mode,ctl_sig,emu_sig", [("realtime", "SIGINT", "SIGTERM"),
-                                                  ("lockstep", "SIGTERM", "SIGINT")])
+                                                  ("lockstep", "SIGTERM", "SIGINT"),
+                                                  ("realtime", "SIGHUP", "SIGHUP")])
 def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
-    """SIGINT/SIGTERM: zero voltage (CMD u = 0, enable = 0), log flushed, exit 0."""
+    """SIGINT/SIGTERM/SIGHUP: zero voltage (CMD u = 0, enable = 0), log flushed, exit 0; the
+    emulator's trace and summary end on the state it leaves the drive in (0 V, disabled)."""
     big = dict(watchdog_periods=1000, lockstep_timeout=scaled(10.0), on_drive_fault="reenable")
     emu, ctl = _start_pair(procs, hil_bus, tmp_path, mode, big, big)
     time.sleep(0.5)
@@ -392,13 +394,14 @@ def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
     # the emulator saw the disabled commands: its drive ends disabled, not latched
     es = emu.summary()
     assert es["latched"] is False and es["latches"] == 0
+    assert es["drive_at_stop"] == {"u": [0.0, 0.0], "enabled": False, "latched": False}
     last = decode(emu.frames(), CMD)[-3:]
     assert len(last) == 3 and all(v["enable1"] == v["enable2"] == 0 and v["u1"] == v["u2"] == 0
                                   for _t, v in last), last
-    if mode == "realtime":  # it kept running: from the disabled commands on, 0 V with the drive off
-        ecols, e = emu.trace()
-        assert e[-1, ecols.index("enabled")] == 0 and e[-1, ecols.index("latched")] == 0
-        assert e[-1, ecols.index("u1")] == 0 and e[-1, ecols.index("u2")] == 0
+    # the trace ends on the state the emulator left the drive in: 0 V, drive off, not latched
+    ecols, e = emu.trace()
+    assert e[-1, ecols.index("enabled")] == 0 and e[-1, ecols.index("latched")] == 0
+    assert e[-1, ecols.index("u1")] == 0 and e[-1, ecols.index("u2")] == 0
 
 
 def test_kill_emulator_controller_faults_fast(procs, hil_bus, tmp_path):

@@ -20,6 +20,8 @@ from .e2e import (COUNTER_MODULO, DEFAULT_MAX_DELTA_COUNTER, CounterChecker, Fra
 E_UNKNOWN_ID = 10
 E_FRAME_TYPE = 11  # remote, error or extended-ID frame
 E_MALFORMED = 12  # data or message object of the wrong type (never from a real bus)
+#: ``Receiver.counts_by_id`` key of the one bucket for every ID not in the database.
+FOREIGN = -1
 E_UNBOUND = 13  # a session message while no session is bound (nothing may move the drive)
 E_FOREIGN = 14  # valid for no session or another one (a second controller, a DBC-only rogue)
 E_AUTH = 15  # authentication failed (SecOC MAC or freshness): dropped before decoding
@@ -149,7 +151,8 @@ class Receiver:
     reason ``foreign_session``. Default: none (every message checked unbound).
 
     Counters: ``counts`` (FrameStatus -> n), ``counts_by_id`` (frame ID ->
-    Counter of FrameStatus, unknown IDs included), ``error_counts``
+    Counter of FrameStatus, for the database's IDs; every other ID, and garbage, in one
+    bucket under :data:`FOREIGN` so that memory is bounded whatever arrives), ``error_counts``
     (error reason name -> n), ``lost`` (frame ID -> frames known lost from
     counter gaps), ``total_lost``.
     """
@@ -184,6 +187,7 @@ class Receiver:
             self._swap(fid, _unbound)
         self.counts: Counter[FrameStatus] = Counter({s: 0 for s in FrameStatus})
         self.counts_by_id: dict[int, Counter[FrameStatus]] = {}
+        self._known: frozenset[int] = frozenset(c.frame_id for c in codecs.values())
         self.error_counts: Counter[str] = Counter()
         self.last_error: str | None = None
 
@@ -239,7 +243,7 @@ class Receiver:
             "counts": {s.name: n for s, n in self.counts.items()},
             "errors": dict(self.error_counts),
             "lost": self.total_lost,
-            "by_id": {f"{fid:#05x}": {s.name: n for s, n in c.items()}
+            "by_id": {("foreign" if fid == FOREIGN else f"{fid:#05x}"): {s.name: n for s, n in c.items()}
                       for fid, c in sorted(self.counts_by_id.items())},
         }
 
@@ -247,11 +251,12 @@ class Receiver:
     def _count(self, fid: Any, status: FrameStatus) -> None:
         self.counts[status] += 1
         try:
-            per = self.counts_by_id[fid]
-        except KeyError:
-            per = self.counts_by_id[fid] = Counter()
+            key = fid if fid in self._known else FOREIGN
         except TypeError:  # unhashable garbage ID
-            per = self.counts_by_id.setdefault(-1, Counter())
+            key = FOREIGN
+        per = self.counts_by_id.get(key)
+        if per is None:
+            per = self.counts_by_id[key] = Counter()
         per[status] += 1
 
     def _error(self, fid: Any, code: int) -> tuple[None, None, FrameStatus]:

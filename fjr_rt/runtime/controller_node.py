@@ -9,7 +9,9 @@ Real-time: cycles on absolute deadlines; each uses the newest valid feedback.
 
 Safety: no fresh valid feedback for ``watchdog_periods`` periods (real-time) or within
 ``lockstep_timeout`` (lock-step) -> zero commands and FAULT; no peer within
-``startup_timeout`` -> FAULT; SIGINT/SIGTERM -> zero voltage, flush, exit 0.
+``startup_timeout`` -> FAULT; a foreign sender of the controller's own IDs -> logged, counted,
+an event (FAULT with ``bus.on_foreign_sender: fault``); SIGINT/SIGTERM/SIGHUP -> zero voltage,
+flush, exit 0.
 
 Session binding: the controller claims the emulator's session nonce in its heartbeat and
 runs only once the emulator's heartbeat confirms it is bound to this controller; then only
@@ -42,7 +44,7 @@ from ..protocol import (
 )
 from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
-from .options import RuntimeOptions
+from .options import RuntimeOptions, bus_guard_options
 from .recorder import RunRecorder
 from .timing import Deadlines, now
 
@@ -60,7 +62,7 @@ class ControllerNode(BusNode):
                  duration: float | None = None) -> None:
         super().__init__(bus, recorder, [FB_ENC1, FB_ENC2, FB_DRIVE, HEARTBEAT_EMULATOR, EMCY_EMULATOR],
                          HEARTBEAT_CONTROLLER, EMCY_CONTROLLER, mode, opts.heartbeat_period,
-                         opts.max_delta_counter)
+                         opts.max_delta_counter, **bus_guard_options(cfg, opts, mode))
         self.cfg = cfg
         self.opts = opts
         self.ts = cfg.controller.ts
@@ -153,6 +155,10 @@ class ControllerNode(BusNode):
             ir, idt = self._i_emcy
             self.rec.event("peer_emergency", reason=EMCY_REASONS.get(values[ir], values[ir]),
                            detail=values[idt])
+
+    def foreign_sender_fault(self, msg) -> None:
+        self.fault("foreign_sender", detail=msg.arbitration_id,
+                   why=f"frame {msg.arbitration_id:#05x} with one of the controller's IDs from another sender")
 
     def _on_heartbeat(self, values: tuple, t: float) -> None:
         i_nonce, i_state, i_mode, i_valid, i_peer = self._i_hb
