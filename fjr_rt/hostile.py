@@ -18,10 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import socket
-import struct
 import sys
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 

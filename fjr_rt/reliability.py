@@ -489,8 +489,8 @@ class Suite:
 
     def _iface(self, side: Side) -> str:
         i = side.summary.get("interface") or {}
-        parts = [f"rejected {i.get('rejected', 0)}" + (f" ({', '.join(f'{k} {v}' for k, v in sorted(i.get('rejected_by_reason', {}).items()))})"
-                                                       if i.get("rejected") else ""),
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(i.get("rejected_by_reason", {}).items()))
+        parts = [f"rejected {i.get('rejected', 0)}" + (f" ({reasons})" if i.get("rejected") else ""),
                  f"foreign {i.get('foreign', 0)}"]
         return ", ".join(parts)
 
@@ -628,7 +628,8 @@ class Suite:
             res[label] = {"fig": fig, "summary_bytes": sizes, "status": st, "out": p.out}
         fl, un = res["flooded"], res["unflooded"]
         ctl, emu = Side.load(fl["out"] / "controller"), Side.load(fl["out"] / "emulator")
-        d = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (un["fig"].get("rss_kb", {}).get(n) or 0) for n in ("controller", "emulator")}
+        d = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (un["fig"].get("rss_kb", {}).get(n) or 0)
+             for n in ("controller", "emulator")}
         g = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (fl["fig"].get("rss_start_kb", {}).get(n) or 0)
              for n in ("controller", "emulator")}
         row = Row("hostile-memory", f"{seconds:.0f} s flood of random 29-bit IDs",

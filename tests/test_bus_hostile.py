@@ -8,13 +8,11 @@ tests/vcan/. No assert on timing.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
-import can
 import pytest
 
 from fjr_rt import hostile

@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import struct
 from collections import Counter, deque
-from typing import Any, Callable, Iterable
+from typing import Any
+from collections.abc import Callable, Iterable
 
 import can
 

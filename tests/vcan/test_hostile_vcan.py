@@ -9,18 +9,16 @@
 from __future__ import annotations
 
 import errno
-import json
 import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 
 import can
 import pytest
 
-from test_hil_vcan import CASE, IN_GUEST, WHERE, no_traceback, overlay, start_node, wait_until
+from test_hil_vcan import IN_GUEST, WHERE, no_traceback, overlay, start_node, wait_until
 
 from fjr_rt.protocol import Protocol
 from fjr_rt.runtime.guard import GuardedBus
