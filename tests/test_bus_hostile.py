@@ -121,7 +121,12 @@ def test_malformed_datagrams_are_rejected_and_the_pair_runs_on(procs, tmp_path):
 def test_foreign_id_flood_keeps_memory_and_summary_bounded(procs, tmp_path):
     """Main-suite version (5 s, in-run reference); the 30 s flood against an unflooded run
     is a row of the reliability suite (python -m fjr_rt.reliability --only hostile)."""
-    bus, emu, ctl = _pair(procs, tmp_path, duration=120.0)  # stopped by SIGTERM after the flood
+    # watchdogs and session timeout out of reach: on a loaded machine a flood at the highest
+    # rate starves both processes for seconds (a fail-safe then is right, but this test
+    # measures memory, which needs them alive); stopped by SIGTERM after the flood
+    patient = dict(watchdog_periods=100_000, session_timeout=3600.0)
+    bus, emu, ctl = _pair(procs, tmp_path, duration=120.0, ctl_bus={**patient, "on_drive_fault": "reenable"},
+                          emu_bus=patient)
     time.sleep(1.0)
     before = {p.role: _rss_kb(p.popen.pid) for p in (ctl, emu)}
     fl = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "flood", "--channel", bus.channel,
