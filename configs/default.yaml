@@ -78,6 +78,7 @@ bus:                       # fjr-controller and fjr-emulator (fjr_rt/runtime/opt
   max_delta_counter: 2     # E2E: largest accepted counter gap; range [1, 14]
   emulator_step: 0.0       # s, real-time emulator step (0 = the control period, else >= ts/1000); range [0, 1]
   on_drive_fault: fault    # fault | reenable
+  on_foreign_sender: log   # a frame with one of this process's own IDs that it did not send: log | fault
   rt_priority: 50          # SCHED_FIFO priority in real-time mode; range [1, 99]
   lock_memory: true        # mlockall in real-time mode
   auth_key_file: ""        # shared key file (mode 0600, not group/other-readable): authenticate every frame (CAN FD); "" = off
