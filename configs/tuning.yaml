@@ -9,6 +9,17 @@ tuning:
   trials: 20                # independent trials per algorithm; range [1, 1e4]
   seed: 1                   # study seed; trial seeds are spawned from it (SeedSequence); range [0, 1e18]
   horizon: null             # CF horizon in s; null = simulation.duration (20 s); range (0, 1e5]
+  cost: cf                  # cf = CF of (44) (the paper) | robust = ensemble cost (ours, README)
+  robust:                   # the robust cost (fjr_rt/robust.py): J = (1 - q_weight) mean + q_weight quantile
+    scenarios: 8            # per evaluation: quantize on/off x substeps 2/4 x latency 0/1 period; range [1, 1e4]
+    gain_spread: 0.02       # every tuned gain scaled by U[1 - s, 1 + s) per scenario; range [0, 0.5]
+    plant_spread: 0.2       # every plant parameter scaled by U[1 - s, 1 + s); range [0, 0.9]
+    plant_draws: 3          # perturbed plants per ensemble, besides the nominal one; range [0, 1e4]
+    quantile: 0.9           # range [0, 1]
+    q_weight: 0.5           # range [0, 1]
+    w_du: 5.0e-3            # rad^2 per V: per-period voltage change, both motors; range [0, 1e6]
+    w_sat: 0.1              # rad^2 per unit fraction of saturated samples; range [0, 1e6]
+    seed: 11                # ensembles: SeedSequence(trial seed + this, spawn_key=(call,)); range [0, 1e18]
   bounds:               # search box (closed box: a bound itself can be evaluated); each end: range [0, 1e6]
     kp: [0.0, 600.0]
     kd: [0.0, 600.0]

@@ -19,14 +19,15 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import yaml
 
 from .batch import (
     COSTS, M_CF, M_DIVERGED, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, M_SAT, MC_PARAMETERS, PARAMETERS,
-    cost_from_metrics, cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
+    cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
     params_of, sequential_metrics, weights_from, with_params,
 )
 from .config import (
@@ -34,6 +35,11 @@ from .config import (
     read_yaml,
 )
 from .kinds import KIND_NAMES, reported_parameters
+
+from .robust import RobustObjective, RobustSettings
+
+#: tuning costs of fjr-compare: batch's cf / effort, and the robust ensemble cost (fjr_rt.robust)
+COMPARE_COSTS = COSTS + ("robust",)
 
 REPO = CONFIG_DIR.parent
 DEFAULT_CONFIG = CONFIG_DIR / "compare.yaml"
@@ -45,6 +51,7 @@ class ControllerSpec:
     name: str
     kind: str
     bounds: dict[str, tuple[float, float]]
+    base: Path | None = None  # overlay with the controller's fixed settings (e.g. afc_ff's filters)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -66,6 +73,7 @@ class CompareSettings:
     controllers: dict[str, ControllerSpec]
     costs: tuple[str, ...] = COSTS
     weights: tuple[float, float] = (1.0e-4, 1.0e-2)
+    robust: RobustSettings = field(default_factory=RobustSettings)
     particles: int = 20
     iterations: int = 100
     seed: int = 1
@@ -103,18 +111,20 @@ class CompareSection:
     paper_reference: bool = True
     out: str = "runs/compare"
     montecarlo: MonteCarloSettings = field(default_factory=MonteCarloSettings)
+    robust: RobustSettings = field(default_factory=RobustSettings)
 
 
 @dataclass(frozen=True)
 class ControllerEntry:
     kind: str = ""
     bounds: dict[str, Any] = field(default_factory=dict)
+    base: str = ""  # overlay with the controller's fixed settings ("" = none)
 
 
 limits(CostWeights, w_u2="[0, 1e3]", w_du="[0, 1e3]")
 limits(PSOBudget, particles="[1, 1000]", iterations="[1, 1e5]", seed="[0, 1e18]")
 limits(MonteCarloSettings, draws="[1, 1e5]", seed="[0, 1e18]", spread="[0, 1)", lost_tracking_rad="(0, 1e3]")
-choices(CompareSection, costs=COSTS, case1_gains=("case", "tuned"))
+choices(CompareSection, costs=COMPARE_COSTS, case1_gains=("case", "tuned"))
 choices(ControllerEntry, kind=KIND_NAMES)
 #: range of each end of a tuned parameter's search box
 PARAMETER_BOX_RANGE = "[0, 1e6]"
@@ -143,7 +153,8 @@ def parse_settings(data: Mapping) -> CompareSettings:
             bounds[pname] = bounds_pair(b, f"{path}.bounds.{pname}", PARAMETER_BOX_RANGE)
         if not bounds:
             fail(f"{path}.bounds", "at least one parameter to tune")
-        controllers[name] = ControllerSpec(name, entry.kind, bounds)
+        base = _path(entry.base, f"{path}.base") if entry.base else None
+        controllers[name] = ControllerSpec(name, entry.kind, bounds, base)
     if not controllers:
         fail("compare.controllers", "at least one controller")
     mc = sec.montecarlo
@@ -151,6 +162,7 @@ def parse_settings(data: Mapping) -> CompareSettings:
     return CompareSettings(
         controllers=controllers,
         costs=sec.costs,
+        robust=sec.robust,
         weights=weights_from({"w_u2": sec.weights.w_u2, "w_du": sec.weights.w_du}),
         particles=sec.pso.particles,
         iterations=sec.pso.iterations,
@@ -175,9 +187,11 @@ def load_settings(*paths: str | Path | None) -> CompareSettings:
     return parse_settings(merged)
 
 
-def base_config(kind: str, case: int = 2, duration: float | None = None) -> Config:
-    """The case's configuration with controller ``kind`` (and an optional shorter horizon)."""
-    cfg = load_config(case=case)
+def base_config(kind: str, case: int = 2, duration: float | None = None,
+                base: Path | None = None) -> Config:
+    """The case's configuration (overlaid by ``base``) with controller ``kind`` (and an optional
+    shorter horizon)."""
+    cfg = load_config(base, case=case)
     cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, kind=kind))
     if duration is not None:
         cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
@@ -204,13 +218,17 @@ def tune_controller(spec: ControllerSpec, cost: str, settings: CompareSettings,
     """PSO over ``spec.bounds`` minimizing ``cost`` on the nominal plant (case-2 conditions)."""
     from .tuning import minimize_pso
 
-    cfg = base_config(spec.kind, 2, duration)
+    cfg = base_config(spec.kind, 2, duration, spec.base)
     names = spec.names
     bounds = [spec.bounds[n] for n in names]
     weights = settings.weights
 
-    def fun(X):
-        return cost_of_params(cfg, names, X, cost, weights)
+    fun: Callable[[Any], Any]
+    if cost == "robust":  # seeded ensembles: call c of this run uses ensemble c of the PSO seed
+        fun = RobustObjective(cfg, names, settings.robust, seed=settings.seed)
+    else:
+        def fun(X):
+            return cost_of_params(cfg, names, X, cost, weights)
 
     def callback(res):
         if progress and (res.nit % 10 == 0):
@@ -262,7 +280,8 @@ def write_gains(outcome: TuneOutcome, settings: CompareSettings, path: Path | No
     path.parent.mkdir(parents=True, exist_ok=True)
     m = outcome.metrics
     w = settings.weights
-    cost_text = "CF" if outcome.cost == "cf" else f"effort (w_u2={w[0]:g}, w_du={w[1]:g})"
+    cost_text = {"cf": "CF", "robust": "robust (fjr_rt.robust, compare.robust settings)"}.get(
+        outcome.cost, f"effort (w_u2={w[0]:g}, w_du={w[1]:g})")
     header = (
         f"# {outcome.controller} ({outcome.kind}) tuned by `fjr-compare --tune`: PSO "
         f"{settings.particles} particles x {settings.iterations} iterations (nfev {outcome.nfev}), "
@@ -271,8 +290,12 @@ def write_gains(outcome: TuneOutcome, settings: CompareSettings, path: Path | No
         f"saturated {100 * m['saturation']:.1f} %, mean|du| {m['mean_du']:.3g} V/period.\n"
         f"# Use: fjr-sim --case 2 --gains {path.relative_to(REPO) if path.is_relative_to(REPO) else path}\n"
     )
-    body = yaml.safe_dump(gains_overlay(outcome.kind, outcome.params), sort_keys=False,
-                          default_flow_style=False)
+    overlay = gains_overlay(outcome.kind, outcome.params)
+    spec = settings.controllers.get(outcome.controller)
+    if spec is not None and spec.base is not None:  # a complete overlay: the base's fixed settings too
+        base = {k: v for k, v in read_yaml(spec.base).items() if k in ("controller", "simulation")}
+        overlay = deep_merge(base, overlay)
+    body = yaml.safe_dump(overlay, sort_keys=False, default_flow_style=False)
     path.write_text(header + body)
     return path
 
@@ -348,7 +371,7 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
                 "cf_ratio": row["cf"] / nominal["cf"] if nominal["cf"] > 0 else math.inf,
                 "max_error_increase": max(row["max_abs_error"]) - max(nominal["max_abs_error"]),
             }
-    result = {
+    result: dict[str, Any] = {
         "weights": {"w_u2": settings.weights[0], "w_du": settings.weights[1]},
         "case1_gains": settings.case1_gains,
         "duration": duration,
@@ -481,7 +504,7 @@ def run_montecarlo(entries: Sequence[Entry], settings: CompareSettings, out: Pat
         cf = res.cf[ok]
         me = res.max_error[ok]
         samples[entry.label] = (cf, me)
-        stats = {
+        stats: dict[str, Any] = {
             "entry": entry.label, "gains_file": _rel(entry.gains), "kind": cfg.controller.kind,
             "draws": int(draws), "unstable": int(res.diverged.sum()),
             "unstable_fraction": float(res.diverged.mean()),

@@ -17,7 +17,8 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import yaml
 
@@ -62,6 +63,12 @@ class ControllerConfig:
     r_nominal: float = 1.26  # fbl: nominal armature resistance, ohm
     l_nominal: float = 0.001  # fbl: nominal inductance, H
     fbl_alpha: float = 50.0  # fbl: alpha of law (12), 1/s
+    gear_nominal: float = 0.01  # afc_ff: nominal gear ratio r of the reference feed-forward
+    leakage: float = 0.0  # afc_ff: sigma-modification of the adaptation, 1/s (0 = none)
+    theta_box: float = 0.0  # afc_ff: projection of every Theta entry onto [-box, box], V (0 = none)
+    slew_rate: float = 0.0  # afc_ff: voltage slew-rate limit, V/s (0 = none)
+    anti_windup: bool = True  # afc_ff: freeze the integrator while the command is saturated
+    gravity_feedforward: bool = False  # afc_ff: add g(theta_d)/(K r) of the nominal plant to theta_md
 
 
 @dataclass(frozen=True)
@@ -79,6 +86,7 @@ class SimulationConfig:
     duration: float = 20.0  # s
     substeps: int = 2  # RK4 steps per control period
     quantize: bool = True  # sensor and command quantization (plant_emulator.sensors)
+    command_delay: int = 0  # extra control periods before a command applies (0 or 1)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
 
 
@@ -109,9 +117,10 @@ limits(Gains, kp="[0, 1e6]", kd="[0, 1e6]", ki="[0, 1e6]")
 limits(ControllerConfig, ts="[1e-5, 1]", gamma1="(0, 1e9]", kb_nominal="(0, 1e2]", sigma="(0, 1e2]",
        u_max="(0, 1e3]", derivative_cutoff_hz="[0, 1e6]", inner_derivative_cutoff_hz="[0, 1e6]",
        inner_kp="[0, 1e6]", inner_kd="[0, 1e6]", r_nominal="[0, 1e3]", l_nominal="[0, 10]",
-       fbl_alpha="[0, 1e6]")
+       fbl_alpha="[0, 1e6]", gear_nominal="(0, 1]", leakage="[0, 1e3]", theta_box="[0, 1e3]",
+       slew_rate="[0, 1e9]")
 limits(TrajectoryConfig, amplitude="[-1e2, 1e2]", half_period="(0, 1e5]")
-limits(SimulationConfig, duration="(0, 1e5]", substeps="[1, 1000]")
+limits(SimulationConfig, duration="(0, 1e5]", substeps="[1, 1000]", command_delay="[0, 1]")
 CHOICES = {(ControllerConfig, "kind"): KIND_NAMES}
 for (_cls, _name), _values in CHOICES.items():
     choices(_cls, **{_name: _values})
@@ -219,6 +228,32 @@ def _expanded_size(root: yaml.Node) -> int:
     return size(root)
 
 
+_QUOTED_OR_COMMENT = re.compile(r"'[^'\n]*'|\"(?:\\.|[^\"\\\n])*\"|(?:^|(?<=\s))#[^\n]*", re.M)
+_BRACKET = re.compile(r"[\[\]{}\n]")
+
+
+def _flow_too_deep(text: str) -> int:
+    """Line of the first flow bracket ([ or {) nested deeper than MAX_YAML_DEPTH, else 0.
+
+    A cheap pre-scan (quoted strings and comments blanked): PyYAML's pure-Python scanner
+    reads a whole flow collection before the composer's depth limit can act, which takes
+    seconds for a file of thousands of brackets."""
+    if text.count("[") + text.count("{") <= MAX_YAML_DEPTH:
+        return 0
+    depth, line = 0, 1
+    for m in _BRACKET.finditer(_QUOTED_OR_COMMENT.sub(lambda q: "\n" * q.group().count("\n"), text)):
+        ch = m.group()
+        if ch == "\n":
+            line += 1
+        elif ch in "[{":
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                return line
+        else:
+            depth = max(depth - 1, 0)
+    return 0
+
+
 def read_yaml(path: str | Path) -> dict:
     """Read one YAML mapping strictly; every problem is a one-line ConfigError naming the file.
 
@@ -237,6 +272,9 @@ def read_yaml(path: str | Path) -> dict:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); is it a YAML file?") from None
+    depth_line = _flow_too_deep(text)
+    if depth_line:
+        raise ConfigError(f"{path}: nested deeper than {MAX_YAML_DEPTH} levels at line {depth_line}")
     try:
         root = yaml.compose(text, Loader=_BoundedLoader)  # noqa: S506 (safe: compose only)
         if root is not None:
@@ -263,7 +301,7 @@ def read_yaml(path: str | Path) -> dict:
 
 
 # ---- building dataclasses from mappings ------------------------------------------------
-def _check_plant(cfg: "Config") -> None:
+def _check_plant(cfg: Config) -> None:
     """Checks across fields of the run configuration (after the per-field ranges)."""
     plant = cfg.plant
     for name in plant.scale:
@@ -294,7 +332,7 @@ def deep_merge(base: dict, overlay: Mapping) -> dict:
 RENAMED_KEYS = {"simulation": {"reference": "trajectory"}}
 
 
-def _renamed(data: Mapping[str, Any]) -> Mapping[str, Any]:
+def _renamed(data: Mapping[str, Any]) -> dict[str, Any]:
     """``data`` with old key names (:data:`RENAMED_KEYS`) replaced by the new ones."""
     out = dict(data)
     for section, renames in RENAMED_KEYS.items():

@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 from signal import SIGTERM
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -32,6 +32,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,7 +87,7 @@ class Side:
     data: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @classmethod
-    def load(cls, d: Path) -> "Side":
+    def load(cls, d: Path) -> Side:
         s = cls(d, read_json(d / "summary.json"), read_events(d / "events.jsonl"))
         if (d / "trace.csv").exists():
             s.cols, s.data = read_trace(d / "trace.csv")
@@ -135,7 +136,7 @@ def injected(*sides: Side) -> tuple[str, dict]:
                 if k in ("frames", "injected") or not v:
                     continue
                 total[f"{d}.{k}"] = total.get(f"{d}.{k}", 0) + v
-                who = {"controller": "ctl", "emulator": "emu"}.get(s.summary.get("role"), "?")
+                who = {"controller": "ctl", "emulator": "emu"}.get(str(s.summary.get("role")), "?")
                 parts.append(f"{who} {d} {k} {v}/{f[d]['frames']}")
     return ("; ".join(parts) or "0"), total
 
@@ -404,7 +405,8 @@ class Suite:
             row.verdict = (f"ctl {ctl.summary.get('state')} ({ctl.summary.get('fault_reason')}), "
                            f"{1e3 * (fault['t'] - onset):.0f} ms after the kill; " if fault else
                            f"ctl {ctl.summary.get('state')} (no fault); ")
-            row.verdict += (f"restarted emulator up {'%.1f s after the kill' % (e2_start - onset) if e2_start else 'never (run ended first)'}; "
+            up_text = f"{e2_start - onset:.1f} s after the kill" if e2_start else "never (run ended first)"
+            row.verdict += (f"restarted emulator up {up_text}; "
                             f"{after} control cycles ran on its feedback before the fault; "
                             f"it applied non-zero volts in {volts} periods; "
                             f"{'NEVER resumed silently' if fault and after == 0 and volts == 0 else 'CHECK'}")
@@ -487,8 +489,8 @@ class Suite:
 
     def _iface(self, side: Side) -> str:
         i = side.summary.get("interface") or {}
-        parts = [f"rejected {i.get('rejected', 0)}" + (f" ({', '.join(f'{k} {v}' for k, v in sorted(i.get('rejected_by_reason', {}).items()))})"
-                                                       if i.get("rejected") else ""),
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(i.get("rejected_by_reason", {}).items()))
+        parts = [f"rejected {i.get('rejected', 0)}" + (f" ({reasons})" if i.get("rejected") else ""),
                  f"foreign {i.get('foreign', 0)}"]
         return ", ".join(parts)
 
@@ -626,7 +628,8 @@ class Suite:
             res[label] = {"fig": fig, "summary_bytes": sizes, "status": st, "out": p.out}
         fl, un = res["flooded"], res["unflooded"]
         ctl, emu = Side.load(fl["out"] / "controller"), Side.load(fl["out"] / "emulator")
-        d = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (un["fig"].get("rss_kb", {}).get(n) or 0) for n in ("controller", "emulator")}
+        d = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (un["fig"].get("rss_kb", {}).get(n) or 0)
+             for n in ("controller", "emulator")}
         g = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (fl["fig"].get("rss_start_kb", {}).get(n) or 0)
              for n in ("controller", "emulator")}
         row = Row("hostile-memory", f"{seconds:.0f} s flood of random 29-bit IDs",
@@ -725,7 +728,7 @@ def replay_corruption(out: Path) -> dict:
     # the backlog queued before the controller ran is logged but discarded unclassified
     backlog = sum(e.get("frames", 0) for e in read_events(out / "controller" / "events.jsonl")
                   if e.get("event") == "rx_backlog_discarded")
-    res = {"corrupted": 0, "crc_caught": 0, "crc_passed": 0, "caught_later": 0, "accepted_corrupted": 0,
+    res: dict[str, Any] = {"corrupted": 0, "crc_caught": 0, "crc_passed": 0, "caught_later": 0, "accepted_corrupted": 0,
            "later_by_class": {}, "genuine": 0}
     with can.LogReader(str(out / "controller" / "frames.log")) as r:
         for m in r:
@@ -774,7 +777,7 @@ def _emu_commands(out_emu: Path) -> list[tuple[float, int]]:
         for m in r:
             if m.arbitration_id == fid:
                 err, _c, vals = dec(bytes(m.data))
-                if not err:
+                if not err and vals is not None:
                     out.append((m.timestamp, int(vals[idx])))
     return out
 
@@ -810,7 +813,7 @@ def check_controller_kill(out: Path, emu: Side, onset: float) -> str:
         return "CHECK: no latch after the kill"
     tsim, seq, latched = emu.col("t"), emu.col("cmd_seq"), emu.col("latched")
     i_lat = int(np.searchsorted(tsim, lat["t_sim"] - 1e-9))
-    before = np.flatnonzero((latched[:i_lat] == 0))
+    before = np.flatnonzero(latched[:i_lat] == 0)
     if not before.size:
         return "CHECK: no applied command before the latch"
     last_seq = seq[before[-1]]
@@ -914,7 +917,8 @@ def run_soak(out: Path, seconds: float, watchdog: int = 1000) -> dict:
         "emu_overruns": emu.summary.get("timing", {}).get("overruns"),
         "timing_ctl": ctl.summary.get("timing"), "timing_emu": emu.summary.get("timing"),
         "frames_logged": ctl.summary.get("frames_logged"),
-        "frames_log_lines": sum(1 for _ in open(out / "controller" / "frames.log")) if (out / "controller" / "frames.log").exists() else None,
+        "frames_log_lines": (sum(1 for _ in open(out / "controller" / "frames.log"))
+                             if (out / "controller" / "frames.log").exists() else None),
         "rss_settle_s": settle, "rss_ctl_kb": growth(1), "rss_emu_kb": growth(2), "rss_samples": samples,
         "stop_event": bool(ctl.first("stop")), "emu_latches": emu.summary.get("latches"),
         "rx_ctl": ctl.rx.get("counts"), "rx_emu": emu.rx.get("counts"),
@@ -933,7 +937,7 @@ def esc(s: str) -> str:
 
 
 def markdown(rows: list[Row], meta: dict, soak: dict | None) -> str:
-    lines = [f"# Reliability table", "",
+    lines = ["# Reliability table", "",
              f"Generated by `{meta['command']}` on {meta['date']} ({meta['host']}: {meta['cpus']} CPUs, "
              f"load average {meta['load']}); bus udp_multicast; case 1, real-time 1 kHz unless stated.", "",
              HEADER, "|" + "---|" * 11]

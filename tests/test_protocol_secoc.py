@@ -141,7 +141,7 @@ def test_heartbeat_freshness_per_sender_nonce():
 def test_burst_reported_once_per_window():
     proto, tx, rx = _pair()
     rx.window_failures = 10
-    for i in range(9):
+    for _ in range(9):
         rx.verify(1, b"x" * 16)
         assert rx.burst() == 0
     rx.verify(1, b"x" * 16)
@@ -190,3 +190,11 @@ def test_bound_encoder_rejected_by_unbound_and_other_sessions():
     rx_same = Receiver(a, names=[CMD], session_names=SESSION_SET)
     rx_same.bind(NC, NE)
     assert rx_same.receive_raw(a.frame_id(CMD), frame)[0] == CMD
+
+
+def test_keygen_cli(tmp_path, capsys):
+    from fjr_rt.protocol.secoc import main
+
+    assert main([str(tmp_path / "k")]) == 0
+    assert len(load_key(tmp_path / "k")) == 32 and "0600" in capsys.readouterr().out
+    assert main([str(tmp_path / "k")]) == 2  # never overwrites

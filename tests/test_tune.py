@@ -11,7 +11,6 @@ import json
 import math
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -25,7 +24,8 @@ VOLATILE = ("wall_time_s", "evals_per_s", "workers")
 
 
 def _run(console_script, env, *args, timeout=120, check=True):
-    proc = subprocess.run([console_script("fjr-tune"), *args], env=env, capture_output=True,
+    # the final HIL bus check has its own test (tests/test_tune_bus.py)
+    proc = subprocess.run([console_script("fjr-tune"), *args, "--no-bus-check"], env=env, capture_output=True,
                           text=True, timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"fjr-tune {' '.join(args)} -> {proc.returncode}\n{proc.stderr}")
@@ -169,7 +169,7 @@ def test_ctrl_c_keeps_finished_trials_and_resume_completes(tmp_path, console_scr
     assert "finished trial(s) kept" in err and "Traceback" not in err
     assert 1 <= len(kept) < 80
     assert (out / "table2.md").exists()  # reports of the finished trials
-    p = _run(console_script, subprocess_env, *args, "--resume")
+    _run(console_script, subprocess_env, *args, "--resume")
     done = _trials(out)
     assert len(done) == 80
     assert all(done[k] == v for k, v in kept.items())

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from typing import Any
 from pathlib import Path
 
 from .common import EXIT_CONFIG, Parser, check_out_dir, ranged, run_cli
@@ -68,7 +69,8 @@ def _run(args, cfg, extra, out) -> int:
           + ("authenticated (ephemeral key)" if res.auth else "not authenticated"))
     if "metrics" in ctl:
         m = ctl["metrics"]
-        s = Summary(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()})
+        fields: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()}
+        s = Summary(**fields)
         print(format_summary(s, "  tracking (E from the measured, quantized joint angle):"))
     for name, d in (("controller", ctl), ("emulator", emu)):
         if d.get("timing"):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import threading
 from pathlib import Path
 
 from .common import EXIT_CONFIG, Parser, check_out_dir, ranged, run_cli
@@ -47,13 +48,81 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--report-only", action="store_true",
                     help="rebuild table2.md, figures and best_gains.yaml from results.json in --out")
     ap.add_argument("--quiet", action="store_true", help="no progress display")
+    ap.add_argument("--no-bus-check", action="store_true",
+                    help="skip the final lock-step HIL run of the best gains (default: run it over the "
+                         "tuning horizon and require it to equal the offline run bit for bit)")
+    ap.add_argument("--bus-config", action="append", default=[], metavar="FILE",
+                    help="extra overlay for both HIL processes of the bus check (e.g. "
+                         "configs/bus/tolerant.yaml on a loaded host); repeatable")
+    ap.add_argument("--realtime-check", action="store_true",
+                    help="after the lock-step check, also run the best gains in a real-time HIL run "
+                         "and report its CF beside the offline CF")
     return ap
 
 
-def _interrupt_on_signals() -> None:
+def bus_check(config: str | None, gains: Path, duration: float, out: Path, realtime: bool,
+              bus_configs: list[str] | tuple = ()) -> int:
+    """Run the best gains on the bus: lock-step (must equal the offline run bit for bit), then
+    optionally real-time. Prints one line per run; returns 0, or 1 if the lock-step run differs."""
+    import dataclasses
+
+    from ..config import load_config
+    from ..hil import compare_with_offline, run_hil
+    from ..sim import simulate
+
+    cfg = load_config(config, *bus_configs, gains, case=2)
+    cfg = dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, duration=duration))
+    tr = simulate(cfg)
+    extra = [a for c in ([config] if config else []) + list(bus_configs) for a in ("--config", str(c))]
+    res = run_hil(2, "lockstep", out / "hil-lockstep", duration, extra_args=extra,
+                  controller_args=["--gains", str(gains)], quiet=True)
+    if not res.ok:
+        print(f"fjr-tune: bus check: lock-step HIL run failed (controller exit {res.controller_status}, "
+              f"emulator exit {res.emulator_status}); record in {res.out}", file=sys.stderr)
+        return 1
+    n, dth, du, dTh = compare_with_offline(res.out, tr)
+    same = dth == du == dTh == 0 and n == len(tr.data)
+    print(f"bus check, lock-step HIL ({' '.join(res.bus_args[:4])}): {n} cycles, offline CF {tr.cost!r}; "
+          f"max |dtheta| {dth:.3g} rad, max |du| {du:.3g} V -> "
+          + ("bit for bit" if same else "DIFFERS from the offline run"))
+    if not same:
+        return 1
+    cf_ls = res.controller.get("metrics", {}).get("cost")
+    if realtime:
+        rt = run_hil(2, "realtime", out / "hil-realtime", duration, extra_args=extra,
+                     controller_args=["--gains", str(gains)], quiet=True)
+        m = rt.controller.get("metrics", {})
+        cf = m.get("cost")
+        if rt.ok and cf is not None:
+            print(f"bus check, real-time HIL: CF {cf:.6g} from the measured angles (lock-step, same "
+                  f"definition: {cf_ls:.6g}; offline {tr.cost:.6g}; real-time vs offline "
+                  f"{100 * (cf / tr.cost - 1):+.1f} %); record in {rt.out}")
+        else:
+            print(f"fjr-tune: bus check: real-time HIL run did not complete (controller exit "
+                  f"{rt.controller_status}); record in {rt.out}", file=sys.stderr)
+            return 1
+    return 0
+
+
+#: how long SIGTERM waits for the graceful stop (reports written) before the process exits
+SIGTERM_GRACE = 0.05  # s
+
+
+def _interrupt_on_signals(study) -> threading.Event:
     """SIGTERM, and SIGINT even when the shell started us with it ignored (``cmd &``), stop the
-    study like Ctrl-C: the finished trials stay on disk and the reports are written."""
+    study like Ctrl-C: the finished trials stay on disk and the reports are written.
+
+    A signal is handled only between Python bytecodes, i.e. after the evaluation batch in
+    progress (seconds for long horizons). So a watcher thread (the compiled kernels release the
+    GIL) gives SIGTERM SIGTERM_GRACE s to reach the graceful path; past that the process exits
+    at once: every finished trial is already in results.json (rewritten atomically after each
+    trial), the reports can be rebuilt with --report-only. Returns the event the graceful path
+    sets."""
+    import os
     import signal
+    import threading
+
+    graceful = threading.Event()
 
     def handler(signum, frame):
         raise KeyboardInterrupt
@@ -61,6 +130,24 @@ def _interrupt_on_signals() -> None:
     signal.signal(signal.SIGTERM, handler)
     if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None):
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+
+    def watch() -> None:
+        while True:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            if int(signal.SIGTERM) in data and not graceful.wait(SIGTERM_GRACE):
+                print(f"fjr-tune: SIGTERM during an evaluation: stopped; {len(study.trials)} finished "
+                      f"trial(s) kept in {study.results_path} (reports: the same command with "
+                      "--report-only; continue: --resume)", file=sys.stderr, flush=True)
+                os._exit(130)
+
+    threading.Thread(target=watch, name="fjr-tune-sigterm", daemon=True).start()
+    return graceful
 
 
 def _err(msg: str) -> int:
@@ -77,8 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         from ..tuning.report import table2_markdown, write_reports
         from ..tuning.study import (
-            ALGORITHMS, DaskObjective, LocalObjective, Study, StudyError, load_results,
-            study_config,
+            ALGORITHMS, Study, StudyError, load_results, make_objective, study_config,
         )
 
         out = Path(args.out)
@@ -113,27 +199,32 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.cluster:
             try:
-                objective = DaskObjective(cfg, args.cluster)
+                objective = make_objective(cfg, settings, cluster=args.cluster)
             except ImportError as exc:
                 return _err(str(exc))
             where = f"dask scheduler {args.cluster}"
         else:
-            objective = LocalObjective(cfg, args.workers)
+            objective = make_objective(cfg, settings, args.workers)
             where = f"{objective.threads} numba thread(s)"
             if objective.requested > objective.threads:
                 where += f" (asked for {objective.requested}; this machine has {objective.threads})"
         print(f"fjr-tune: {', '.join(a.upper() for a in algos)} x {settings.trials} trials, "
               f"seed {settings.seed}, horizon {cfg.simulation.duration:g} s, "
               f"{settings.pso.particles} particles x {settings.pso.iterations} iterations, "
+              f"cost {settings.cost}"
+              + (f" ({settings.robust.scenarios} scenarios)" if settings.cost == "robust" else "")
+              + ", "
               f"on {where}; out {out}", file=sys.stderr)
 
-        _interrupt_on_signals()
+        graceful = _interrupt_on_signals(study)
         interrupted = False
         try:
             with objective:
                 study.run(objective, progress, command=command)
         except KeyboardInterrupt:
             interrupted = True
+        finally:
+            graceful.set()  # from here on every signal takes the graceful path
         doc = study.document()
         paths = write_reports(doc, out) if doc["trials"] else []
         if interrupted:
@@ -145,6 +236,10 @@ def main(argv: list[str] | None = None) -> int:
                               settings=doc["settings"]))
         print(f"study wall time this session: {study.session_wall:.1f} s")
         print("wrote " + ", ".join(str(p) for p in [study.results_path, *paths]))
+        best = out / "best_gains.yaml"
+        if not args.no_bus_check and best.exists():
+            return bus_check(args.config, best, cfg.simulation.duration, out, args.realtime_check,
+                             args.bus_config)
         return 0
 
     return run_cli("fjr-tune", body, out=lambda: Path(args.out))

@@ -146,7 +146,7 @@ class Authenticator:
         """The verified 8-byte PDU of a received frame, or None (counted as a failure)."""
         try:
             if len(data) != FRAME_BYTES:
-                return self._fail()
+                return self._fail()  # type: ignore[func-returns-value]  # None: a failure
             if type(data) is not bytes:
                 data = bytes(data)
             pdu = data[:PDU_BYTES]
@@ -161,13 +161,13 @@ class Authenticator:
                 if fv <= last:
                     fv += 1 << FV_BITS
             if not hmac.compare_digest(self.mac(fid, pdu, fv), data[11:]):
-                return self._fail()
+                return self._fail()  # type: ignore[func-returns-value]  # None: a failure
             if shift is not None and key not in self._rx and len(self._rx) >= 64:
                 self._rx.pop(next(k for k in self._rx if isinstance(k, tuple)))
             self._rx[key] = fv
             return pdu
         except Exception:  # noqa: BLE001 - garbage in must never raise
-            return self._fail()
+            return self._fail()  # type: ignore[func-returns-value]  # None: a failure
 
     def _fail(self) -> None:
         self.failures += 1
@@ -184,3 +184,25 @@ class Authenticator:
             self._win_reported = True
             return self._win_count
         return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m fjr_rt.protocol.secoc PATH``: write a new random 32-byte key file (0600)."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m fjr_rt.protocol.secoc",
+                                 description="Create a new key file for bus.auth_key_file (mode 0600).")
+    ap.add_argument("path", help="key file to create (never overwritten)")
+    args = ap.parse_args(argv)
+    try:
+        p = write_key(args.path)
+    except OSError as exc:
+        print(f"{ap.prog}: {args.path}: {exc.strerror}", file=sys.stderr)
+        return 2
+    print(f"new key in {p} (mode 0600); copy it to the other node over a private channel")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

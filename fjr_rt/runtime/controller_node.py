@@ -83,7 +83,7 @@ class ControllerNode(BusNode):
         self.theta_d = np.zeros(2)
         self.peer = PeerTracker()
         # newest feedback: values and arrival (monotonic s); a set is complete on FB_DRIVE
-        self._enc = {FB_ENC1: None, FB_ENC2: None}
+        self._enc: dict[str, tuple[float, float] | None] = {FB_ENC1: None, FB_ENC2: None}
         self.fb_time = -math.inf  # arrival of the newest complete feedback set
         self.fb_echo = -1
         self.fb_sets = 0
@@ -124,7 +124,7 @@ class ControllerNode(BusNode):
 
     # -- frames --------------------------------------------------------------------
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
-        if name is None:
+        if name is None or values is None:
             return
         if name == FB_DRIVE:
             i1, i2, f1, f2, ie = self._i_drive
@@ -206,7 +206,7 @@ class ControllerNode(BusNode):
             return
         err, _counter, values = self._hb_decode(bytes(msg.data[:8]))
         i_nonce = self._i_hb[0]
-        if not err and values[i_nonce] != self.session[1]:
+        if not err and values is not None and values[i_nonce] != self.session[1]:
             self.restart_suspect = values[i_nonce]
             self.note_foreign("foreign_emulator", values[i_nonce], why="emulator heartbeat of another session")
 
@@ -295,7 +295,7 @@ class ControllerNode(BusNode):
                 return False
             if t > deadline:
                 self.fault("startup_timeout",
-                           why=(f"no emulator heartbeat" if self.hb_peer is None
+                           why=("no emulator heartbeat" if self.hb_peer is None
                                 else "the emulator did not bind to this controller")
                            + f" within bus.startup_timeout = {self.opts.startup_timeout:g} s")
                 return False

@@ -175,7 +175,7 @@ class EmulatorNode(BusNode):
         if msg.arbitration_id != self._hb_ctl_id or self.session is None:
             return
         err, _counter, values = self._hb_ctl_decode(bytes(msg.data[:8]))
-        if not err and values[self._i_hb[0]] != self.session[0]:
+        if not err and values is not None and values[self._i_hb[0]] != self.session[0]:
             self._on_heartbeat(values, now())
 
     def check_session(self, t: float) -> None:
@@ -190,7 +190,7 @@ class EmulatorNode(BusNode):
             self.heartbeat(t, force=True)
 
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
-        if name is None:
+        if name is None or values is None:
             return
         if self.session is not None and name != HEARTBEAT_CONTROLLER:
             self.peer.last_seen = t  # any frame of the bound session proves it alive
@@ -300,7 +300,8 @@ class EmulatorNode(BusNode):
                 return
             self.check_session(t)
             self.heartbeat(t)
-            self.publish()
+            if self.session is not None:  # unbound feedback could be accepted by nobody
+                self.publish()
             self.rec.maybe_flush()
             self.pump(grid.deadline)
             grid.advance(now())

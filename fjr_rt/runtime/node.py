@@ -10,7 +10,8 @@ import signal
 import sys
 import time
 from collections import Counter
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import can
 
@@ -104,7 +105,7 @@ class BusNode:
         self._own_hb_id = self._fids[heartbeat_name]
         self._own_hb_decode = self.proto.codecs[heartbeat_name].decode
         self._own_hb_nonce = self.index[heartbeat_name]["session_nonce"]
-        self.auth = None  # a secoc.Authenticator once enable_auth() was called
+        self.auth: Any = None  # a secoc.Authenticator once enable_auth() was called
         self.fd = False  # CAN FD frames (with authentication)
         self.auth_failures_reported = 0
         self.arrival = 0.0  # monotonic arrival time of the last frame poll() returned
@@ -226,7 +227,7 @@ class BusNode:
             err, _c, values = self._own_hb_decode(data)
         except Exception:  # noqa: BLE001
             return
-        if not err and values[self._own_hb_nonce] != self.nonce:
+        if not err and values is not None and values[self._own_hb_nonce] != self.nonce:
             self.note_foreign("foreign_" + self.role, values[self._own_hb_nonce],
                               why=f"another {self.role} instance on the bus")
 

@@ -10,10 +10,14 @@ import time
 from pathlib import Path
 
 from ..front import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
-from ..config import ConfigError, check_run_length, load_config
+from ..config import ConfigError, check_number, check_run_length, load_config
 from ..protocol import Protocol
 from ..protocol.busload import bus_load
 from .busio import add_bus_arguments, bus_config, describe, open_bus
+from .controller_node import TRACE_COLUMNS as CONTROLLER_COLUMNS
+from .controller_node import ControllerNode
+from .emulator_node import TRACE_COLUMNS as EMULATOR_COLUMNS
+from .emulator_node import EmulatorNode
 from .guard import GuardedBus
 from .options import runtime_options
 from .recorder import RunRecorder
@@ -22,7 +26,7 @@ from .timing import setup_realtime
 
 def _busload_line() -> str:
     try:
-        from ..protocol import REALTIME_SET, LOCKSTEP_SET, Protocol
+        from ..protocol import LOCKSTEP_SET, REALTIME_SET, Protocol
 
         proto = Protocol()
         rt = bus_load([proto.codecs[n].length for n in REALTIME_SET], 0.001, 1_000_000)
@@ -63,6 +67,10 @@ def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
                     help="no timing report at exit (fjr-hil prints both processes' reports itself)")
     return ap
 
+
+#: valid ranges of python-can's numeric bus options (bus_config key, flag, range)
+BUS_FLAG_RANGES = (("bitrate", "--bitrate", "[1e3, 1e7]"), ("data_bitrate", "--data-bitrate", "[1e3, 1e7]"),
+                   ("port", "--bus-kwargs port", "[1, 65535]"))
 
 #: what to do about a FAULT reported at the end of a run (printed after its reason)
 FAULT_HINTS = {
@@ -117,8 +125,11 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
         if "channel" not in ns and opts.channel:
             ns.channel = opts.channel
         bcfg = bus_config(ns)
+        for opt_key, flag, rng in BUS_FLAG_RANGES:  # python-can's own numeric bus options
+            if bcfg.get(opt_key) is not None:
+                check_number(bcfg[opt_key], flag, rng, integer=True)
         fault_specs = list(args.fault)
-        key = None
+        key: bytes | None = None
         if opts.auth_key_file:
             from ..protocol.secoc import AuthKeyError, load_key
 
@@ -151,12 +162,9 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
     try:
         rec = RunRecorder(out, _columns(role), channel=str(bcfg.get("channel", "can0")))
         rec.event("config", bus=describe(bcfg), case=args.case, mode=args.mode, pid=os.getpid())
-        if role == "controller":
-            from .controller_node import ControllerNode as Node
-        else:
-            from .emulator_node import EmulatorNode as Node
+        node_class = ControllerNode if role == "controller" else EmulatorNode
         try:
-            node = Node(bus, rec, cfg, opts, args.mode, args.duration)
+            node = node_class(bus, rec, cfg, opts, args.mode, args.duration)
         except _StoppedEarly as exc:  # stopped while compiling: nothing was driven; say so
             name = signal.Signals(exc.args[0]).name
             rec.write_summary({"role": role, "mode": args.mode, "state": "boot", "stop_signal": name,
@@ -183,7 +191,8 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
         rec.event("realtime", **granted)
         print(f"{prog}: {args.mode} on {describe(bcfg)}, record in {out}; "
               + ", ".join(f"{k}: {v}" for k, v in granted.items()), file=sys.stderr, flush=True)
-        node.announce = not args.quiet
+        if isinstance(node, EmulatorNode):  # says on the console when a controller joins
+            node.announce = not args.quiet
         if role == "emulator" and not args.quiet:
             print(f"{prog}: waiting for a controller (fjr-controller with the same bus arguments); "
                   "Ctrl-C stops", file=sys.stderr, flush=True)
@@ -208,9 +217,5 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
     return status
 
 
-def _columns(role: str):
-    if role == "controller":
-        from .controller_node import TRACE_COLUMNS
-    else:
-        from .emulator_node import TRACE_COLUMNS
-    return TRACE_COLUMNS
+def _columns(role: str) -> tuple[str, ...]:
+    return CONTROLLER_COLUMNS if role == "controller" else EMULATOR_COLUMNS
