@@ -20,7 +20,8 @@ import json
 import socket
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -134,6 +135,8 @@ def flood(interface: str, channel: str, port: int | None, kind: str, rate: float
     n_ok = n_fail = 0
     i = 0
     t0 = time.monotonic()
+    send: Callable[[Any], bool]
+    close: Callable[[], None]
     if interface == "udp_multicast":
         tx = UdpSender(channel, port or 43113)
         send = tx.send
@@ -143,13 +146,14 @@ def flood(interface: str, channel: str, port: int | None, kind: str, rate: float
 
         bus = can.Bus(interface=interface, channel=channel)
 
-        def send(m) -> bool:
+        def send_can(m: Any) -> bool:
             try:
                 bus.send(m)
                 return True
             except Exception:  # noqa: BLE001 - a full queue under a flood: count and go on
                 return False
 
+        send = send_can
         close = bus.shutdown
     try:
         for k in paced(rate, duration):
@@ -188,7 +192,7 @@ def rogue(interface: str, channel: str, port: int | None, frame: str, count: int
 
     proto = Protocol()
     names = proto.signal_names(frame)
-    kw = {"interface": interface, "channel": channel}
+    kw: dict[str, Any] = {"interface": interface, "channel": channel}
     if interface == "udp_multicast":
         kw.update(port=port, fd=False)
     bus = can.Bus(**kw)

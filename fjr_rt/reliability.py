@@ -604,7 +604,7 @@ class Suite:
             self.add(row)
 
     def flood_memory(self, seconds: float) -> None:
-        res = {}
+        res: dict[str, dict[str, Any]] = {}
         for label, flood in (("unflooded", False), ("flooded", True)):
             name = f"hostile-memory-{label}"
 
@@ -680,7 +680,7 @@ class Suite:
                               "--duration", "60", "--config", str(cfg), "--out", str(out / "run")],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
                              start_new_session=True)
-        pids = {}
+        pids: dict[str, int] = {}
         end = time.time() + 120
         while time.time() < end and len(pids) < 2 and p.poll() is None:
             for role in ("controller", "emulator"):

@@ -101,7 +101,7 @@ class GuardedBus(can.BusABC):
         super().__init__(channel=self.channel_info, **kwargs)
         self.kernel_filter = False
         if not self.udp and self.accept:
-            filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(self.accept)]
+            filters: list[Any] = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(self.accept)]
             try:
                 self.bus.set_filters(filters)
             except Exception:  # noqa: BLE001 - an interface without filters: filtered here
@@ -217,7 +217,7 @@ class GuardedBus(can.BusABC):
 
     def _recv_udp(self, timeout: float | None) -> can.Message | None:
         try:
-            res = self._mc.recv(timeout)
+            res = self._mc.recv(timeout)  # type: ignore[union-attr]  # set whenever this path runs
         except can.CanOperationError as exc:
             if isinstance(exc.__cause__, OSError):
                 raise  # the socket itself failed
@@ -264,9 +264,10 @@ def _why(exc: BaseException) -> str:
 def find_guard(bus: can.BusABC) -> GuardedBus | None:
     """The GuardedBus in a chain of wrapping buses (``.bus`` attributes), if any."""
     seen = 0
-    while bus is not None and seen < 8:
-        if isinstance(bus, GuardedBus):
-            return bus
-        bus = getattr(bus, "bus", None)
+    b: Any = bus
+    while b is not None and seen < 8:
+        if isinstance(b, GuardedBus):
+            return b
+        b = getattr(b, "bus", None)
         seen += 1
     return None
