@@ -1,6 +1,7 @@
 """Generic batch evaluation of the closed loop: any controller parameters, any plant draws.
 
-Two entry points, both parallel over rows (numba ``prange``, all cores) and deterministic
+Two entry points, both on the SIMD batch kernel (:func:`fjr_rt.sim.batch_kernel`: blocks
+of rows as vector lanes, blocks in parallel on all cores) and deterministic
 (each row is an independent closed loop; the result of a row does not depend on the
 number of threads or on the other rows):
 
@@ -29,7 +30,6 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
-from numba import njit, prange
 
 from plant_emulator.params import (
     LINK_PARAMETERS, MOTOR_PARAMETERS, N_STATES, PlantParams, pack_plant,
@@ -41,7 +41,7 @@ from .controller import (
 )
 from .sim import (
     DIVERGED_COST, N_STATS, N_TRACE, ST_MAX_E1, ST_MAX_E2, ST_MEAN_DU, ST_MEAN_U2, ST_SAT,
-    closed_loop_core, kernel_args,
+    closed_loop_core, evaluate_batch, kernel_args,
 )
 
 #: tunable controller parameter -> (index in the controller vector, config path)
@@ -84,31 +84,14 @@ def factor_columns(names: Sequence[str] = MC_PARAMETERS) -> tuple[str, ...]:
     return tuple(cols)
 
 
-# ---- kernels ----------------------------------------------------------------------------
-@njit(cache=True, parallel=True)
-def _rows_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period):
-    """One closed loop per row i: initial state x0s[i], plant ps[i], controller cps[i]."""
-    n = cps.shape[0]
-    out = np.empty((n, 2 + N_STATS))
-    empty = np.zeros((0, N_TRACE))
-    for i in prange(n):
-        stats = np.zeros(N_STATS)
-        cost, _, diverged = closed_loop_core(x0s[i], ps[i], cps[i], kind, steps, substeps, q,
-                                             quant, amp, half_period, empty, stats)
-        bad = diverged or not math.isfinite(cost)
-        out[i, 0] = DIVERGED_COST if bad else cost
-        out[i, 1] = 1.0 if bad else 0.0
-        for s in range(N_STATS):
-            out[i, 2 + s] = stats[s]
-    return out
-
-
 def evaluate_rows(cfg: Config, cps: np.ndarray, ps: np.ndarray | None = None,
-                  x0s: np.ndarray | None = None) -> np.ndarray:
+                  x0s: np.ndarray | None = None, lanes: int | None = None) -> np.ndarray:
     """Metrics (n, len(METRICS)) of n closed loops sharing ``cfg``'s kind, horizon and reference.
 
     ``cps`` (n, N_CONTROLLER_PARAMS) are the controller vectors; ``ps`` (n, N_PLANT_PARAMS)
     and ``x0s`` (n, 10) the plants and initial states (default: ``cfg``'s, for every row).
+    Runs :func:`fjr_rt.sim.batch_kernel` (SIMD lanes of ``lanes`` rows, blocks on all cores);
+    row i equals :func:`sequential_metrics` of that row (the scalar kernel) bit for bit.
     """
     x0, p, _cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
     cps = np.ascontiguousarray(np.atleast_2d(cps), dtype=np.float64)
@@ -117,7 +100,7 @@ def evaluate_rows(cfg: Config, cps: np.ndarray, ps: np.ndarray | None = None,
     x0s = np.tile(x0, (n, 1)) if x0s is None else np.ascontiguousarray(x0s, dtype=np.float64)
     if ps.shape != (n, p.size) or x0s.shape != (n, N_STATES):
         raise ValueError(f"rows: cps {cps.shape}, ps {ps.shape}, x0s {x0s.shape} do not match")
-    raw = _rows_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, hp)
+    raw = evaluate_batch(x0s, ps, cps, kind, steps, substeps, q, quant, amp, hp, lanes)
     out = np.empty((n, len(METRICS)))
     out[:, M_CF] = raw[:, 0]
     out[:, M_DIVERGED] = raw[:, 1]

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .fuzzy import N_RULES, firing_strengths
+from .fuzzy import N_RULES, firing_strengths_lane
 
 # ---- controller kinds ----------------------------------------------------------------
 KIND_AFC = 0
@@ -53,45 +53,102 @@ def initial_state() -> np.ndarray:
     return np.zeros((2, N_STATE_COLS))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _saturate(u: float, umax: float) -> float:
-    if u > umax:
-        return umax
-    if u < -umax:
-        return -umax
-    return u
+    """u clamped to +-umax (selects, no branch)."""
+    u = umax if u > umax else u
+    return -umax if u < -umax else u
 
 
-@njit(cache=True)
-def _outer_pid(j: int, theta_d: float, theta: float, cp: np.ndarray, st: np.ndarray) -> float:
-    """PID outer loop on the link angle: desired rotor angle theta_md (rotor rad). Updates st."""
-    ts = cp[C_TS]
+@njit(cache=True, inline="always")
+def _outer_pid(j, theta_d, theta, cp, st, lane):
+    """PID outer loop on the link angle of joint j, lane ``lane``: desired rotor angle theta_md
+    (rotor rad). Updates st[j, :, lane]."""
+    ts = cp[C_TS, lane]
     err = theta_d - theta
-    if st[j, S_STARTED] == 0.0:
-        d_raw = 0.0
-    else:
-        d_raw = (err - st[j, S_E_PREV]) / ts
-    a = cp[C_ALPHA_OUTER]
-    d_err = a * st[j, S_DE_FILT] + (1.0 - a) * d_raw
-    st[j, S_DE_FILT] = d_err
-    st[j, S_E_PREV] = err
-    st[j, S_INTEGRAL] += ts * err
-    return cp[C_KP] * err + cp[C_KD] * d_err + cp[C_KI] * st[j, S_INTEGRAL]
+    d_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else (err - st[j, S_E_PREV, lane]) / ts
+    a = cp[C_ALPHA_OUTER, lane]
+    d_err = a * st[j, S_DE_FILT, lane] + (1.0 - a) * d_raw
+    st[j, S_DE_FILT, lane] = d_err
+    st[j, S_E_PREV, lane] = err
+    integral = st[j, S_INTEGRAL, lane] + ts * err
+    st[j, S_INTEGRAL, lane] = integral
+    return cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * integral
 
 
-@njit(cache=True)
-def _inner_error(j: int, theta_md: float, theta_m: float, cp: np.ndarray, st: np.ndarray):
-    """Rotor-angle error e and its filtered difference de. Updates st."""
+@njit(cache=True, inline="always")
+def _inner_error(j, theta_md, theta_m, cp, st, lane):
+    """Rotor-angle error e and its filtered difference de. Updates st[j, :, lane]."""
     e = theta_md - theta_m
-    if st[j, S_STARTED] == 0.0:
-        de_raw = 0.0
-    else:
-        de_raw = (e - st[j, S_SMALL_E_PREV]) / cp[C_TS]
-    a = cp[C_ALPHA_INNER]
-    de = a * st[j, S_SMALL_DE_FILT] + (1.0 - a) * de_raw
-    st[j, S_SMALL_DE_FILT] = de
-    st[j, S_SMALL_E_PREV] = e
+    de_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else (e - st[j, S_SMALL_E_PREV, lane]) / cp[C_TS, lane]
+    a = cp[C_ALPHA_INNER, lane]
+    de = a * st[j, S_SMALL_DE_FILT, lane] + (1.0 - a) * de_raw
+    st[j, S_SMALL_DE_FILT, lane] = de
+    st[j, S_SMALL_E_PREV, lane] = e
     return e, de
+
+
+@njit(cache=True, inline="always")
+def _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
+    """One control period of simulation lane ``lane`` (both joints): every law in one place.
+
+    st (2, N_STATE_COLS, L), theta / theta_m / ia / theta_d / u_out (2, L), cp
+    (N_CONTROLLER_PARAMS, L), diag (2, N_DIAG, L). ``kind`` is the same for every lane (a
+    loop over lanes of one kind vectorizes; see :func:`controller_step_lanes`).
+    """
+    ts = cp[C_TS, lane]
+    kb = cp[C_KB, lane]
+    umax = cp[C_UMAX, lane]
+    for j in range(2):
+        started = st[j, S_STARTED, lane]
+        theta_md_prev = st[j, S_THETA_MD_PREV, lane]
+        theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+        e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
+        if kind == KIND_AFC:
+            xi = diag[j, D_XI:]
+            firing_strengths_lane(e, de, cp[C_SIGMA, lane], xi, lane)
+            u_d = 0.0
+            for k in range(N_RULES):
+                u_d += st[j, S_THETA + k, lane] * xi[k, lane]
+            u = _saturate(u_d + kb * e, umax)
+            gain = ts * cp[C_GAMMA1, lane] * e / kb
+            for k in range(N_RULES):
+                st[j, S_THETA + k, lane] += gain * xi[k, lane]
+        elif kind == KIND_CASCADE_PD:
+            u = _saturate(cp[C_INNER_KP, lane] * e + cp[C_INNER_KD, lane] * de, umax)
+        else:  # KIND_FBL: law (12) with the nominal motor model
+            d_ia = 0.0 if started == 0.0 else (ia[j, lane] - st[j, S_IA_PREV, lane]) / ts
+            d_theta_md = 0.0 if started == 0.0 else (theta_md - theta_md_prev) / ts
+            u = _saturate(
+                cp[C_R_NOM, lane] * ia[j, lane] + cp[C_L_NOM, lane] * d_ia
+                + kb * (d_theta_md + cp[C_FBL_ALPHA, lane] * e),
+                umax,
+            )
+        st[j, S_IA_PREV, lane] = ia[j, lane]
+        st[j, S_THETA_MD_PREV, lane] = theta_md
+        st[j, S_STARTED, lane] = 1.0
+        u_out[j, lane] = u
+        diag[j, D_E, lane] = theta_d[j, lane] - theta[j, lane]
+        diag[j, D_SMALL_E, lane] = e
+        diag[j, D_SMALL_DE, lane] = de
+        diag[j, D_THETA_MD, lane] = theta_md
+
+
+@njit(cache=True, inline="always")
+def controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes) -> None:
+    """One control period of ``lanes`` independent controllers of one ``kind`` (lane layout of
+    :func:`_step_lane`). The kind is dispatched once, outside the loop over lanes, so each
+    loop is branch-free over lanes; a new kind is a new branch in :func:`_step_lane` only.
+    """
+    if kind == KIND_AFC:
+        for lane in range(lanes):
+            _step_lane(KIND_AFC, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
+    elif kind == KIND_CASCADE_PD:
+        for lane in range(lanes):
+            _step_lane(KIND_CASCADE_PD, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
+    else:
+        for lane in range(lanes):
+            _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
 
 
 @njit(cache=True)
@@ -109,47 +166,14 @@ def controller_step_inplace(
     """Allocation-free core of :func:`controller_step`: updates the state ``st`` in place.
 
     diag (2, N_DIAG) receives per joint: E, e, de, theta_md, then the nine firing
-    strengths xi used this period (AFC only).
+    strengths xi used this period (AFC only). The 1-lane case of :func:`controller_step_lanes`
+    (what the real-time controller calls).
     """
-    ts = cp[C_TS]
-    kb = cp[C_KB]
-    umax = cp[C_UMAX]
-    for j in range(2):
-        started = st[j, S_STARTED]
-        theta_md_prev = st[j, S_THETA_MD_PREV]
-        theta_md = _outer_pid(j, theta_d[j], theta[j], cp, st)
-        e, de = _inner_error(j, theta_md, theta_m[j], cp, st)
-        if kind == KIND_AFC:
-            xi = diag[j, D_XI:]
-            firing_strengths(e, de, cp[C_SIGMA], xi)
-            u_d = 0.0
-            for k in range(N_RULES):
-                u_d += st[j, S_THETA + k] * xi[k]
-            u = _saturate(u_d + kb * e, umax)
-            gain = ts * cp[C_GAMMA1] * e / kb
-            for k in range(N_RULES):
-                st[j, S_THETA + k] += gain * xi[k]
-        elif kind == KIND_CASCADE_PD:
-            u = _saturate(cp[C_INNER_KP] * e + cp[C_INNER_KD] * de, umax)
-        else:  # KIND_FBL: law (12) with the nominal motor model
-            if started == 0.0:
-                d_ia = 0.0
-                d_theta_md = 0.0
-            else:
-                d_ia = (ia[j] - st[j, S_IA_PREV]) / ts
-                d_theta_md = (theta_md - theta_md_prev) / ts
-            u = _saturate(
-                cp[C_R_NOM] * ia[j] + cp[C_L_NOM] * d_ia + kb * (d_theta_md + cp[C_FBL_ALPHA] * e),
-                umax,
-            )
-        st[j, S_IA_PREV] = ia[j]
-        st[j, S_THETA_MD_PREV] = theta_md
-        st[j, S_STARTED] = 1.0
-        u_out[j] = u
-        diag[j, 0] = theta_d[j] - theta[j]
-        diag[j, 1] = e
-        diag[j, 2] = de
-        diag[j, 3] = theta_md
+    controller_step_lanes(
+        kind, st.reshape((2, st.shape[1], 1)), np.ascontiguousarray(theta).reshape((2, 1)),
+        np.ascontiguousarray(theta_m).reshape((2, 1)), np.ascontiguousarray(ia).reshape((2, 1)),
+        np.ascontiguousarray(theta_d).reshape((2, 1)), np.ascontiguousarray(cp).reshape((cp.size, 1)),
+        u_out.reshape((2, 1)), diag.reshape((2, diag.shape[1], 1)), 1)
 
 
 @njit(cache=True)

@@ -18,14 +18,13 @@ RULE_LABELS = tuple(f"{a}{b}" for a in "NZP" for b in "NZP")
 
 @njit(cache=True, inline="always")
 def mu_negative(x: float) -> float:
-    """zmf(x; -1, 0): 1 for x <= -1, 1 - 2(x+1)^2 on [-1, -0.5], 2x^2 on [-0.5, 0], 0 for x >= 0."""
-    if x <= -1.0:
-        return 1.0
-    if x <= -0.5:
-        return 1.0 - 2.0 * (x + 1.0) ** 2
-    if x <= 0.0:
-        return 2.0 * x * x
-    return 0.0
+    """zmf(x; -1, 0): 1 for x <= -1, 1 - 2(x+1)^2 on [-1, -0.5], 2x^2 on [-0.5, 0], 0 for x >= 0.
+
+    Branch-free (selects), so a loop over simulation lanes vectorizes; NaN gives 0.
+    """
+    r = 2.0 * x * x if x <= 0.0 else 0.0
+    r = 1.0 - 2.0 * (x + 1.0) ** 2 if x <= -0.5 else r
+    return 1.0 if x <= -1.0 else r
 
 
 @njit(cache=True, inline="always")
@@ -36,22 +35,22 @@ def mu_zero(x: float, sigma: float) -> float:
 
 @njit(cache=True, inline="always")
 def mu_positive(x: float) -> float:
-    """smf(x; 0, 1): 0 for x <= 0, 2x^2 on [0, 0.5], 1 - 2(x-1)^2 on [0.5, 1], 1 for x >= 1."""
-    if x <= 0.0:
-        return 0.0
-    if x <= 0.5:
-        return 2.0 * x * x
-    if x <= 1.0:
-        return 1.0 - 2.0 * (x - 1.0) ** 2
-    return 1.0
+    """smf(x; 0, 1): 0 for x <= 0, 2x^2 on [0, 0.5], 1 - 2(x-1)^2 on [0.5, 1], 1 for x >= 1.
+
+    Branch-free (selects); NaN gives 0.
+    """
+    r = 1.0 - 2.0 * (x - 1.0) ** 2 if x <= 1.0 else 1.0
+    r = 2.0 * x * x if x <= 0.5 else r
+    return 0.0 if (x <= 0.0 or x != x) else r
 
 
-@njit(cache=True)
-def firing_strengths(e: float, de: float, sigma: float, xi: np.ndarray) -> None:
-    """Normalized firing strengths xi (9,) of the rules for inputs e and de/dt, in place.
+@njit(cache=True, inline="always")
+def firing_strengths_lane(e: float, de: float, sigma: float, xi: np.ndarray, lane: int) -> None:
+    """Normalized firing strengths xi[:, lane] (xi: (9, L)) of the rules for inputs e and de/dt.
 
     The Gaussian underflows to 0 far from zero, but then mu_N or mu_P of the same input is 1,
     so the sum of the weights is >= the product of the two dominant memberships > 0.
+    The one definition: :func:`firing_strengths` is its 1-lane case.
     """
     ma0 = mu_negative(e)
     ma1 = mu_zero(e, sigma)
@@ -59,13 +58,28 @@ def firing_strengths(e: float, de: float, sigma: float, xi: np.ndarray) -> None:
     mb0 = mu_negative(de)
     mb1 = mu_zero(de, sigma)
     mb2 = mu_positive(de)
-    total = 0.0
-    for a in range(3):
-        ma = ma0 if a == 0 else (ma1 if a == 1 else ma2)
-        for b in range(3):
-            mb = mb0 if b == 0 else (mb1 if b == 1 else mb2)
-            w = ma * mb
-            xi[3 * a + b] = w
-            total += w
-    for k in range(N_RULES):
-        xi[k] /= total
+    w0 = ma0 * mb0
+    w1 = ma0 * mb1
+    w2 = ma0 * mb2
+    w3 = ma1 * mb0
+    w4 = ma1 * mb1
+    w5 = ma1 * mb2
+    w6 = ma2 * mb0
+    w7 = ma2 * mb1
+    w8 = ma2 * mb2
+    total = w0 + w1 + w2 + w3 + w4 + w5 + w6 + w7 + w8  # in rule order, like a running sum
+    xi[0, lane] = w0 / total
+    xi[1, lane] = w1 / total
+    xi[2, lane] = w2 / total
+    xi[3, lane] = w3 / total
+    xi[4, lane] = w4 / total
+    xi[5, lane] = w5 / total
+    xi[6, lane] = w6 / total
+    xi[7, lane] = w7 / total
+    xi[8, lane] = w8 / total
+
+
+@njit(cache=True)
+def firing_strengths(e: float, de: float, sigma: float, xi: np.ndarray) -> None:
+    """Normalized firing strengths xi (9,) of the rules for inputs e and de/dt, in place."""
+    firing_strengths_lane(e, de, sigma, xi.reshape((N_RULES, 1)), 0)

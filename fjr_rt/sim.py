@@ -16,15 +16,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from plant_emulator.dynamics import inside_envelope, rk4_period_work
+from plant_emulator.dynamics import inside_envelope, inside_envelope_lane, rk4_lanes, rk4_period_work
 from plant_emulator.params import N_STATES, pack_plant
-from plant_emulator.sensors import command_on_bus, measure, quantization_table
+from plant_emulator.sensors import (
+    command_on_bus, command_on_bus_lanes, measure, measure_lanes, quantization_table,
+)
 
 from .config import Config
 from .controller import (
     C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
     C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
-    N_DIAG, controller_step_inplace, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
+    N_DIAG, controller_step_inplace, controller_step_lanes, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -163,9 +165,168 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
     return acc / total, steps, False
 
 
+#: Columns of :func:`batch_kernel`'s output: CF, diverged flag, then the ST_* statistics.
+B_CF, B_DIVERGED = 0, 1
+N_BATCH_OUT = 2 + N_STATS
+#: Default lanes per block of :func:`batch_kernel` (see docs/performance.md for the sweep).
+DEFAULT_LANES = 16
+
+
+@njit(cache=True, error_model="numpy")
+def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, start,
+                      lanes, out):
+    """Rows start .. start + lanes - 1 of (x0s, ps, cps) as one block of SIMD lanes.
+
+    Every lane runs :func:`closed_loop_core`'s sequence (same plant, sensor and controller
+    functions, lanes in the innermost dimension so each stage vectorizes) and gets the
+    same CF, divergence and statistics; ``out[row]`` = (CF, diverged, ST_* ...). The rows
+    share ``kind``, the horizon and the reference; the control period is row ``start``'s.
+    A diverged lane is frozen (its accumulators stop, its state is reset to x0 so that
+    it computes harmless numbers) and the block stops when every lane has diverged.
+    """
+    n_cp = cps.shape[1]
+    n_p = ps.shape[1]
+    x = np.empty((N_STATES, lanes))
+    p = np.empty((n_p, lanes))
+    cp = np.empty((n_cp, lanes))
+    for lane in range(lanes):
+        for i in range(N_STATES):
+            x[i, lane] = x0s[start + lane, i]
+        for i in range(n_p):
+            p[i, lane] = ps[start + lane, i]
+        for i in range(n_cp):
+            cp[i, lane] = cps[start + lane, i]
+    x0 = x.copy()
+    st = np.zeros((2, S_THETA + 9, lanes))
+    theta = np.empty((2, lanes))
+    theta_m = np.empty((2, lanes))
+    ia = np.empty((2, lanes))
+    theta_d = np.empty((2, lanes))
+    u = np.zeros((2, lanes))
+    u_bus = np.zeros((2, lanes))
+    diag = np.zeros((2, N_DIAG, lanes))
+    work = np.empty((6, N_STATES, lanes))
+    acc = np.zeros(lanes)
+    s_u2 = np.zeros(lanes)
+    s_du = np.zeros(lanes)
+    s_sat = np.zeros(lanes)
+    max_e1 = np.zeros(lanes)
+    max_e2 = np.zeros(lanes)
+    u_prev0 = np.zeros(lanes)
+    u_prev1 = np.zeros(lanes)
+    u_sat = np.empty(lanes)
+    alive = np.ones(lanes, dtype=np.bool_)
+    n_run = np.full(lanes, steps, dtype=np.int64)
+    for lane in range(lanes):
+        u_sat[lane] = cp[C_UMAX, lane] * (1.0 - 1e-12)
+    ts = cp[C_TS, 0]
+    n_alive = lanes
+    for k in range(steps + 1):
+        t = k * ts
+        td0 = reference(t, amp[0], half_period)
+        td1 = reference(t, amp[1], half_period)
+        for lane in range(lanes):
+            theta_d[0, lane] = td0
+            theta_d[1, lane] = td1
+        measure_lanes(x, q, quant, theta, theta_m, ia, lanes)
+        controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u, diag, lanes)
+        command_on_bus_lanes(u, q, quant, u_bus, lanes)
+        for lane in range(lanes):
+            live = alive[lane]
+            e1 = td0 - x[0, lane]
+            e2 = td1 - x[1, lane]
+            max_e1[lane] = max(max_e1[lane], abs(e1)) if live else max_e1[lane]
+            max_e2[lane] = max(max_e2[lane], abs(e2)) if live else max_e2[lane]
+        if k == steps:
+            break
+        for lane in range(lanes):
+            live = alive[lane]
+            e1 = td0 - x[0, lane]
+            e2 = td1 - x[1, lane]
+            ub0 = u_bus[0, lane]
+            ub1 = u_bus[1, lane]
+            acc[lane] = acc[lane] + ts * (e1 * e1 + e2 * e2) if live else acc[lane]
+            s_u2[lane] = s_u2[lane] + (ub0 * ub0 + ub1 * ub1) if live else s_u2[lane]
+            du = abs(ub0 - u_prev0[lane]) + abs(ub1 - u_prev1[lane])
+            s_du[lane] = s_du[lane] + du if (live and k > 0) else s_du[lane]
+            u_prev0[lane] = ub0
+            u_prev1[lane] = ub1
+            sat = (abs(ub0) >= u_sat[lane]) + (abs(ub1) >= u_sat[lane])
+            s_sat[lane] = s_sat[lane] + sat if live else s_sat[lane]
+        rk4_lanes(x, u_bus, t, ts, substeps, p, work, lanes)
+        died = 0
+        for lane in range(lanes):
+            ok = inside_envelope_lane(x, p, lane)
+            dies = alive[lane] and not ok
+            n_run[lane] = k + 1 if dies else n_run[lane]
+            died += dies
+            alive[lane] = alive[lane] and ok
+            for i in range(N_STATES):
+                x[i, lane] = x[i, lane] if alive[lane] else x0[i, lane]
+        n_alive -= died
+        if n_alive == 0:
+            break
+    total = steps * ts
+    for lane in range(lanes):
+        row = start + lane
+        n = n_run[lane] if not alive[lane] else steps
+        cost = acc[lane] / total
+        bad = (not alive[lane]) or not math.isfinite(cost)
+        out[row, B_CF] = DIVERGED_COST if bad else cost
+        out[row, B_DIVERGED] = 1.0 if bad else 0.0
+        out[row, 2 + ST_MEAN_U2] = s_u2[lane] / n
+        out[row, 2 + ST_MEAN_DU] = s_du[lane] / n
+        out[row, 2 + ST_MAX_E1] = max_e1[lane]
+        out[row, 2 + ST_MAX_E2] = max_e2[lane]
+        out[row, 2 + ST_SAT] = s_sat[lane] / (2.0 * n)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def batch_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, lanes):
+    """(n, N_BATCH_OUT) for n independent closed loops (row i: x0s[i], ps[i], cps[i]).
+
+    Blocks of ``lanes`` rows run as SIMD lanes (:func:`closed_loop_block`), blocks in
+    parallel over the cores (prange). Row i's result does not depend on the block it
+    lands in, the lane count or the number of threads.
+    """
+    n = cps.shape[0]
+    out = np.empty((n, N_BATCH_OUT))
+    n_blocks = (n + lanes - 1) // lanes
+    for b in prange(n_blocks):
+        start = b * lanes
+        closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, start,
+                          min(lanes, n - start), out)
+    return out
+
+
+def block_lanes(n: int, lanes: int | None = None, threads: int | None = None) -> int:
+    """Lanes per block for n rows: ``lanes`` if given, else at most DEFAULT_LANES and few
+    enough that every thread gets a block (20 PSO particles on 2 threads: 2 blocks of 10)."""
+    if lanes is not None:
+        if lanes < 1:
+            raise ValueError(f"lanes must be >= 1, got {lanes}")
+        return int(lanes)
+    import numba
+
+    threads = threads or numba.get_num_threads()
+    return max(1, min(DEFAULT_LANES, -(-n // max(1, threads))))
+
+
+def evaluate_batch(x0s: np.ndarray, ps: np.ndarray, cps: np.ndarray, kind: int, steps: int,
+                   substeps: int, q: np.ndarray, quant: bool, amp: np.ndarray, half_period: float,
+                   lanes: int | None = None) -> np.ndarray:
+    """:func:`batch_kernel` on C-contiguous float64 copies of the row arrays."""
+    cps = np.ascontiguousarray(cps, dtype=np.float64)
+    n = cps.shape[0]
+    out = batch_kernel(np.ascontiguousarray(x0s, dtype=np.float64),
+                       np.ascontiguousarray(ps, dtype=np.float64), cps, kind, steps, substeps, q,
+                       quant, amp, half_period, block_lanes(n, lanes))
+    return out
+
+
 @njit(cache=True, parallel=True)
 def cost_batch_kernel(gains, x0, p, cp, kind, steps, substeps, q, quant, amp, half_period):
-    """CF for each row (kp, kd, ki) of ``gains``, in parallel over rows (deterministic per row)."""
+    """CF for each row (kp, kd, ki) of ``gains`` with the scalar kernel, in parallel over rows."""
     n = gains.shape[0]
     out = np.empty(n)
     empty = np.zeros((0, N_TRACE))
@@ -217,8 +378,22 @@ def simulate(cfg: Config) -> Trace:
     return Trace(trace[:rows], float(cost), bool(diverged), cfg)
 
 
-def cost_of_gains(cfg: Config, gains: np.ndarray) -> np.ndarray:
-    """CF for each (kp, kd, ki) row of ``gains`` (n, 3), all cores; diverged runs cost DIVERGED_COST."""
+def cost_of_gains(cfg: Config, gains: np.ndarray, lanes: int | None = None) -> np.ndarray:
+    """CF for each (kp, kd, ki) row of ``gains`` (n, 3), all cores, SIMD lanes (:func:`batch_kernel`);
+    diverged runs cost DIVERGED_COST. Row i equals ``closed_loop_kernel`` of those gains."""
+    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
+    g = np.atleast_2d(np.asarray(gains, dtype=np.float64))
+    n = g.shape[0]
+    cps = np.tile(cp, (n, 1))
+    cps[:, C_KP], cps[:, C_KD], cps[:, C_KI] = g[:, 0], g[:, 1], g[:, 2]
+    out = evaluate_batch(np.tile(x0, (n, 1)), np.tile(p, (n, 1)), cps, kind, steps, substeps, q,
+                         quant, amp, hp, lanes)
+    return out[:, B_CF].copy()
+
+
+def cost_of_gains_scalar(cfg: Config, gains: np.ndarray) -> np.ndarray:
+    """:func:`cost_of_gains` through the scalar kernel, one closed loop per thread (the baseline
+    of benchmarks/bench_sim.py and the reference of tests/test_batch_kernel.py)."""
     x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
     g = np.ascontiguousarray(np.atleast_2d(gains), dtype=np.float64)
     return cost_batch_kernel(g, x0, p, cp, kind, steps, substeps, q, quant, amp, hp)

@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .trig import sin_cos
+
 from .params import (
     P_B, P_G, P_GEAR, P_J, P_K, P_KB, P_KM, P_L, P_L1, P_L2, P_M1, P_M2,
     P_PULSE_AMP, P_PULSE_DELAY, P_PULSE_PERIOD, P_PULSE_WIDTH, P_R,
@@ -43,33 +45,45 @@ def voltage_pulse(t: float, p: np.ndarray) -> float:
 @njit(cache=True)
 def motor_voltage(t: float, u_cmd: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """Voltage at the motor terminals: drive saturation of the command plus the pulse disturbance."""
-    umax = p[P_UMAX]
-    d = voltage_pulse(t, p)
-    for i in range(2):
-        u = u_cmd[i]
-        if u > umax:
-            u = umax
-        elif u < -umax:
-            u = -umax
-        out[i] = u + d
+    _motor_voltage_lanes(t, u_cmd.reshape((2, 1)), p.reshape((p.size, 1)), out.reshape((2, 1)), 1)
 
 
-@njit(cache=True)
-def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
-    """State derivative dx = f(t, x, u_motor) (u_motor: voltage at the terminals, V)."""
-    th1 = x[0]
-    th2 = x[1]
-    w1 = x[2]
-    w2 = x[3]
-    l1 = p[P_L1]
-    l2 = p[P_L2]
-    m1 = p[P_M1]
-    m2 = p[P_M2]
-    grav = p[P_G]
-    c1 = math.cos(th1)
-    c2 = math.cos(th2)
-    s2 = math.sin(th2)
-    c12 = math.cos(th1 + th2)
+@njit(cache=True, inline="always")
+def _motor_voltage_lanes(t, u_cmd, p, out, lanes):
+    """:func:`motor_voltage` of each lane l (column l of u_cmd (2, L), p (N_PLANT, L), out (2, L))."""
+    for lane in range(lanes):
+        umax = p[P_UMAX, lane]
+        d = voltage_pulse(t, p[:, lane])
+        for i in range(2):
+            u = u_cmd[i, lane]
+            if u > umax:
+                u = umax
+            elif u < -umax:
+                u = -umax
+            out[i, lane] = u + d
+
+
+@njit(cache=True, inline="always")
+def derivatives_lane(t, x, u_motor, p, dx, lane) -> None:
+    """The plant's state derivative of simulation lane ``lane``: dx[:, lane] = f(t, x[:, lane], ...).
+
+    x, dx (N_STATES, L), u_motor (2, L) volts at the terminals, p (N_PLANT_PARAMS, L): lanes
+    in the innermost dimension, so a loop over lanes vectorizes (straight-line float64
+    arithmetic, no branch, :func:`plant_emulator.trig.sin_cos`). The one definition of the
+    dynamics: :func:`derivatives` is its 1-lane case.
+    """
+    th1 = x[0, lane]
+    th2 = x[1, lane]
+    w1 = x[2, lane]
+    w2 = x[3, lane]
+    l1 = p[P_L1, lane]
+    l2 = p[P_L2, lane]
+    m1 = p[P_M1, lane]
+    m2 = p[P_M2, lane]
+    grav = p[P_G, lane]
+    s1, c1 = sin_cos(th1)
+    s2, c2 = sin_cos(th2)
+    c12 = c1 * c2 - s1 * s2  # cos(th1 + th2)
     d11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c2)
     d12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
     d22 = m2 * l2 * l2
@@ -79,43 +93,47 @@ def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx:
     cw2 = h * w1 * w1
     g1 = m2 * l2 * grav * c12 + (m1 + m2) * l1 * grav * c1
     g2 = m2 * l2 * grav * c12
-    if p[P_TAU_COS] == 0.0 and p[P_TAU_COS + 1] == 0.0 and p[P_TAU_SIN] == 0.0 and p[P_TAU_SIN + 1] == 0.0:
-        td1 = 0.0  # no disturbance: skip the two trig calls (same result: 0 cos + 0 sin = 0)
-        td2 = 0.0
-    else:
-        om = p[P_TAU_OMEGA] * t
-        cos_om = math.cos(om)
-        sin_om = math.sin(om)
-        td1 = p[P_TAU_COS] * cos_om + p[P_TAU_SIN] * sin_om
-        td2 = p[P_TAU_COS + 1] * cos_om + p[P_TAU_SIN + 1] * sin_om
+    # joint torque disturbance a cos(omega t) + b sin(omega t) (zero when a = b = 0)
+    sin_om, cos_om = sin_cos(p[P_TAU_OMEGA, lane] * t)
+    td1 = p[P_TAU_COS, lane] * cos_om + p[P_TAU_SIN, lane] * sin_om
+    td2 = p[P_TAU_COS + 1, lane] * cos_om + p[P_TAU_SIN + 1, lane] * sin_om
     # spring torques K (r theta_m - theta)
-    k1 = p[P_K]
-    k2 = p[P_K + 1]
-    r1 = p[P_GEAR]
-    r2 = p[P_GEAR + 1]
-    sp1 = k1 * (r1 * x[4] - th1)
-    sp2 = k2 * (r2 * x[5] - th2)
+    k1 = p[P_K, lane]
+    k2 = p[P_K + 1, lane]
+    r1 = p[P_GEAR, lane]
+    r2 = p[P_GEAR + 1, lane]
+    sp1 = k1 * (r1 * x[4, lane] - th1)
+    sp2 = k2 * (r2 * x[5, lane] - th2)
     rhs1 = sp1 - cw1 - g1 - td1
     rhs2 = sp2 - cw2 - g2 - td2
     det = d11 * d22 - d12 * d12
-    dx[0] = w1
-    dx[1] = w2
-    dx[2] = (d22 * rhs1 - d12 * rhs2) / det
-    dx[3] = (d11 * rhs2 - d12 * rhs1) / det
-    dx[4] = x[6]
-    dx[5] = x[7]
-    dx[6] = (p[P_KM] * x[8] - p[P_B] * x[6] - r1 * sp1) / p[P_J]
-    dx[7] = (p[P_KM + 1] * x[9] - p[P_B + 1] * x[7] - r2 * sp2) / p[P_J + 1]
-    dx[8] = (u_motor[0] - p[P_R] * x[8] - p[P_KB] * x[6]) / p[P_L]
-    dx[9] = (u_motor[1] - p[P_R + 1] * x[9] - p[P_KB + 1] * x[7]) / p[P_L + 1]
+    dx[0, lane] = w1
+    dx[1, lane] = w2
+    dx[2, lane] = (d22 * rhs1 - d12 * rhs2) / det
+    dx[3, lane] = (d11 * rhs2 - d12 * rhs1) / det
+    dx[4, lane] = x[6, lane]
+    dx[5, lane] = x[7, lane]
+    dx[6, lane] = (p[P_KM, lane] * x[8, lane] - p[P_B, lane] * x[6, lane] - r1 * sp1) / p[P_J, lane]
+    dx[7, lane] = (p[P_KM + 1, lane] * x[9, lane] - p[P_B + 1, lane] * x[7, lane] - r2 * sp2) / p[P_J + 1, lane]
+    dx[8, lane] = (u_motor[0, lane] - p[P_R, lane] * x[8, lane] - p[P_KB, lane] * x[6, lane]) / p[P_L, lane]
+    dx[9, lane] = (u_motor[1, lane] - p[P_R + 1, lane] * x[9, lane] - p[P_KB + 1, lane] * x[7, lane]) / p[P_L + 1, lane]
 
 
 @njit(cache=True)
-def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int,
-                    p: np.ndarray, work: np.ndarray) -> None:
-    """:func:`rk4_period` with caller-owned scratch ``work`` (6, N_STATES): no allocation.
+def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
+    """State derivative dx = f(t, x, u_motor) (u_motor: voltage at the terminals, V)."""
+    derivatives_lane(t, np.ascontiguousarray(x).reshape((N_STATES, 1)),
+                     np.ascontiguousarray(u_motor).reshape((2, 1)),
+                     np.ascontiguousarray(p).reshape((p.size, 1)), dx.reshape((N_STATES, 1)), 0)
 
-    (The six scratch vectors cost ~25 % of the plant's time when allocated per period.)
+
+@njit(cache=True, inline="always")
+def rk4_lanes(x, u_cmd, t0, ts, substeps, p, work, lanes) -> None:
+    """Advance every lane of ``x`` (N_STATES, L) by one control period, u_cmd (2, L) held.
+
+    ``work`` (6, N_STATES, L) is caller-owned scratch; p (N_PLANT_PARAMS, L). Each stage is a
+    loop over lanes of :func:`derivatives_lane` (vectorized by LLVM); :func:`rk4_period_work`
+    is the 1-lane case, so a lane computes exactly what the scalar kernel computes.
     """
     h = ts / substeps
     k1 = work[0]
@@ -128,19 +146,39 @@ def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, subs
         t = t0 + s * h
         # the pulse is sampled at the substep midpoint: piecewise constant per substep,
         # exact when its edges fall on substep boundaries (they do for the defaults)
-        motor_voltage(t + 0.5 * h, u_cmd, p, um)
-        derivatives(t, x, um, p, k1)
+        _motor_voltage_lanes(t + 0.5 * h, u_cmd, p, um, lanes)
+        for lane in range(lanes):
+            derivatives_lane(t, x, um, p, k1, lane)
         for i in range(N_STATES):
-            xs[i] = x[i] + 0.5 * h * k1[i]
-        derivatives(t + 0.5 * h, xs, um, p, k2)
+            for lane in range(lanes):
+                xs[i, lane] = x[i, lane] + 0.5 * h * k1[i, lane]
+        for lane in range(lanes):
+            derivatives_lane(t + 0.5 * h, xs, um, p, k2, lane)
         for i in range(N_STATES):
-            xs[i] = x[i] + 0.5 * h * k2[i]
-        derivatives(t + 0.5 * h, xs, um, p, k3)
+            for lane in range(lanes):
+                xs[i, lane] = x[i, lane] + 0.5 * h * k2[i, lane]
+        for lane in range(lanes):
+            derivatives_lane(t + 0.5 * h, xs, um, p, k3, lane)
         for i in range(N_STATES):
-            xs[i] = x[i] + h * k3[i]
-        derivatives(t + h, xs, um, p, k4)
+            for lane in range(lanes):
+                xs[i, lane] = x[i, lane] + h * k3[i, lane]
+        for lane in range(lanes):
+            derivatives_lane(t + h, xs, um, p, k4, lane)
         for i in range(N_STATES):
-            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            for lane in range(lanes):
+                x[i, lane] += h / 6.0 * (k1[i, lane] + 2.0 * k2[i, lane] + 2.0 * k3[i, lane] + k4[i, lane])
+
+
+@njit(cache=True)
+def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int,
+                    p: np.ndarray, work: np.ndarray) -> None:
+    """:func:`rk4_period` with caller-owned scratch ``work`` (6, N_STATES): no allocation.
+
+    (The six scratch vectors cost ~25 % of the plant's time when allocated per period.)
+    The 1-lane case of :func:`rk4_lanes`.
+    """
+    rk4_lanes(x.reshape((N_STATES, 1)), np.ascontiguousarray(u_cmd).reshape((2, 1)), t0, ts,
+              substeps, p.reshape((p.size, 1)), work.reshape((6, N_STATES, 1)), 1)
 
 
 @njit(cache=True)
@@ -149,20 +187,26 @@ def rk4_period(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps:
     rk4_period_work(x, u_cmd, t0, ts, substeps, p, np.empty((6, N_STATES)))
 
 
+@njit(cache=True, inline="always")
+def inside_envelope_lane(x, p, lane) -> bool:
+    """True when every state of lane ``lane`` (x (N_STATES, L), p (N_PLANT_PARAMS, L)) is finite and
+    within the configured envelope (no early exit: vectorizable)."""
+    ok = True
+    for i in range(N_STATES):
+        v = x[i, lane]
+        ok = ok & (v - v == 0.0)  # false for NaN and +-inf
+    for j in range(2):
+        ok = ok & (abs(x[j, lane]) <= p[P_ENV_THETA, lane])
+        ok = ok & (abs(x[4 + j, lane]) <= p[P_ENV_THETA_M, lane])
+        ok = ok & (abs(x[8 + j, lane]) <= p[P_ENV_CURRENT, lane])
+    return ok
+
+
 @njit(cache=True)
 def inside_envelope(x: np.ndarray, p: np.ndarray) -> bool:
     """True when every state is finite and within the configured envelope."""
-    for i in range(N_STATES):
-        if not math.isfinite(x[i]):
-            return False
-    for j in range(2):
-        if abs(x[j]) > p[P_ENV_THETA]:
-            return False
-        if abs(x[4 + j]) > p[P_ENV_THETA_M]:
-            return False
-        if abs(x[8 + j]) > p[P_ENV_CURRENT]:
-            return False
-    return True
+    return inside_envelope_lane(np.ascontiguousarray(x).reshape((N_STATES, 1)),
+                                np.ascontiguousarray(p).reshape((p.size, 1)), 0)
 
 
 def total_energy(x: np.ndarray, p: np.ndarray) -> float:

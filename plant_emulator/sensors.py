@@ -67,17 +67,15 @@ SIGNALS: dict[str, SignalResolution] = {s.name: s for s in (THETA, THETA_M, CURR
 def quantize(value: float, scale: float, minimum: float, maximum: float) -> float:
     """Round ``value`` to the nearest count (half away from zero) and clamp.
 
-    NaN maps to 0 (a sensor that reads garbage reads zero, never NaN).
+    NaN maps to 0 (a sensor that reads garbage reads zero, never NaN). Branch-free (selects),
+    so a loop over simulation lanes vectorizes.
     """
-    if value != value:
-        return 0.0
-    if value > maximum:
-        value = maximum
-    elif value < minimum:
-        value = minimum
+    value = maximum if value > maximum else value
+    value = minimum if value < minimum else value
     raw = value / scale
-    raw = math.floor(raw + 0.5) if raw >= 0.0 else -math.floor(-raw + 0.5)
-    return raw * scale
+    mag = np.floor(abs(raw) + 0.5)
+    raw = mag if raw >= 0.0 else -mag
+    return 0.0 if value != value else raw * scale + 0.0  # + 0.0: -0.0 becomes 0.0, as the bus decodes
 
 
 def quantization_table() -> np.ndarray:
@@ -92,23 +90,41 @@ def quantization_table() -> np.ndarray:
 Q_THETA, Q_THETA_M, Q_CURRENT, Q_VOLTAGE = 0, 1, 2, 3
 
 
+@njit(cache=True, inline="always")
+def measure_lanes(x, q, quant, theta, theta_m, ia, lanes) -> None:
+    """Sensor model of each lane: x (N_STATES, L) -> theta, theta_m, ia (2, L), quantized if ``quant``."""
+    if quant:
+        for j in range(2):
+            for lane in range(lanes):
+                theta[j, lane] = quantize(x[j, lane], q[Q_THETA, 0], q[Q_THETA, 1], q[Q_THETA, 2])
+                theta_m[j, lane] = quantize(x[4 + j, lane], q[Q_THETA_M, 0], q[Q_THETA_M, 1], q[Q_THETA_M, 2])
+                ia[j, lane] = quantize(x[8 + j, lane], q[Q_CURRENT, 0], q[Q_CURRENT, 1], q[Q_CURRENT, 2])
+    else:
+        for j in range(2):
+            for lane in range(lanes):
+                theta[j, lane] = x[j, lane]
+                theta_m[j, lane] = x[4 + j, lane]
+                ia[j, lane] = x[8 + j, lane]
+
+
 @njit(cache=True)
 def measure(x: np.ndarray, q: np.ndarray, quant: bool, theta: np.ndarray, theta_m: np.ndarray,
             ia: np.ndarray) -> None:
     """Sensor model: the quantized joint encoder, rotor encoder and current of state x."""
+    measure_lanes(np.ascontiguousarray(x).reshape((x.size, 1)), q, quant, theta.reshape((2, 1)),
+                  theta_m.reshape((2, 1)), ia.reshape((2, 1)), 1)
+
+
+@njit(cache=True, inline="always")
+def command_on_bus_lanes(u, q, quant, out, lanes) -> None:
+    """The voltage command of each lane (u, out: (2, L)) as the drive receives it."""
     for j in range(2):
-        if quant:
-            theta[j] = quantize(x[j], q[Q_THETA, 0], q[Q_THETA, 1], q[Q_THETA, 2])
-            theta_m[j] = quantize(x[4 + j], q[Q_THETA_M, 0], q[Q_THETA_M, 1], q[Q_THETA_M, 2])
-            ia[j] = quantize(x[8 + j], q[Q_CURRENT, 0], q[Q_CURRENT, 1], q[Q_CURRENT, 2])
-        else:
-            theta[j] = x[j]
-            theta_m[j] = x[4 + j]
-            ia[j] = x[8 + j]
+        for lane in range(lanes):
+            out[j, lane] = quantize(u[j, lane], q[Q_VOLTAGE, 0], q[Q_VOLTAGE, 1], q[Q_VOLTAGE, 2]) \
+                if quant else u[j, lane]
 
 
 @njit(cache=True)
 def command_on_bus(u: np.ndarray, q: np.ndarray, quant: bool, out: np.ndarray) -> None:
     """The voltage command as the drive receives it (quantized and clamped like the CAN signal)."""
-    for j in range(2):
-        out[j] = quantize(u[j], q[Q_VOLTAGE, 0], q[Q_VOLTAGE, 1], q[Q_VOLTAGE, 2]) if quant else u[j]
+    command_on_bus_lanes(np.ascontiguousarray(u).reshape((2, 1)), q, quant, out.reshape((2, 1)), 1)

@@ -1,0 +1,98 @@
+"""The SIMD batch kernel computes what the scalar kernel computes (issue #15).
+
+For every controller kind in the registry, 200 random candidates (controller parameters
+scaled by random factors around the case-2 config, a mix of converging, saturating and
+diverging loops) on random plants (Monte-Carlo draws, one per row, so every lane has its
+own plant) are run both through :func:`fjr_rt.sim.batch_kernel` (lanes of several widths)
+and one by one through the scalar :func:`fjr_rt.sim.closed_loop_core` that the real-time
+controller shares. CF, divergence, max |E| and the effort statistics must agree within
+1e-9 relative (they are in fact bit-identical: no fast-math, the same functions).
+A short horizon (2 s) keeps the file fast; the kernels do not depend on the horizon.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fjr_rt.batch import METRICS, PARAMETERS, draw_factors, perturbed_plant
+from fjr_rt.config import load_config
+from fjr_rt.controller import C_KI, C_KP, CONTROLLER_KINDS
+from fjr_rt.sim import (
+    B_CF, B_DIVERGED, DIVERGED_COST, N_STATS, N_TRACE, closed_loop_core, evaluate_batch,
+    kernel_args, pack_controller,
+)
+from plant_emulator.params import P_ENV_THETA, pack_plant
+
+N = 200
+
+
+def _config(kind: str):
+    cfg = load_config(case=2)
+    c = dataclasses.replace(cfg.controller, kind=kind)
+    sim = dataclasses.replace(cfg.simulation, duration=2.0)
+    return dataclasses.replace(cfg, controller=c, simulation=sim)
+
+
+def _rows(cfg, seed: int):
+    rng = np.random.default_rng(seed)
+    cps = np.tile(pack_controller(cfg), (N, 1))
+    for name, (idx, _path) in PARAMETERS.items():
+        cps[:, idx] *= rng.uniform(0.1, 6.0, N)
+    unstable = rng.random(N) < 0.3  # positive feedback on the outer loop
+    cps[unstable, C_KP] *= -30.0
+    cps[unstable, C_KI] *= -30.0
+    plants = [perturbed_plant(cfg.plant, f) for f in draw_factors(N, seed, spread=0.3)]
+    ps = np.stack([pack_plant(pl) for pl in plants])
+    x0s = np.stack([pl.x0() for pl in plants])
+    # a tight link-angle envelope on some rows: they leave it at a random time (divergence path)
+    tight = rng.random(N) < 0.3
+    ps[tight, P_ENV_THETA] = rng.uniform(0.01, 0.5, int(tight.sum()))
+    return x0s, ps, cps
+
+
+def _scalar(args, x0s, ps, cps):
+    _x0, _p, _cp, kind, steps, substeps, q, quant, amp, hp = args
+    out = np.empty((len(cps), 2 + N_STATS))
+    empty = np.zeros((0, N_TRACE))
+    for i in range(len(cps)):
+        stats = np.zeros(N_STATS)
+        cost, _, diverged = closed_loop_core(x0s[i], ps[i], cps[i], kind, steps, substeps, q,
+                                             quant, amp, hp, empty, stats)
+        bad = diverged or not np.isfinite(cost)
+        out[i, B_CF] = DIVERGED_COST if bad else cost
+        out[i, B_DIVERGED] = float(bad)
+        out[i, 2:] = stats
+    return out
+
+
+@pytest.mark.parametrize("kind", sorted(CONTROLLER_KINDS))
+def test_batch_kernel_agrees_with_scalar_kernel(kind):
+    cfg = _config(kind)
+    args = kernel_args(cfg)
+    _x0, _p, _cp, k, steps, substeps, q, quant, amp, hp = args
+    x0s, ps, cps = _rows(cfg, seed=CONTROLLER_KINDS[kind] + 11)
+    ref = _scalar(args, x0s, ps, cps)
+    n_div = int(ref[:, B_DIVERGED].sum())
+    # the sample must exercise both converging and diverging lanes
+    assert 0 < n_div < N, f"{kind}: {n_div}/{N} diverged: widen or narrow the sample"
+    for lanes in (1, 7, 16):
+        got = evaluate_batch(x0s, ps, cps, k, steps, substeps, q, quant, amp, hp, lanes=lanes)
+        assert got.shape == ref.shape
+        np.testing.assert_array_equal(got[:, B_DIVERGED], ref[:, B_DIVERGED])
+        scale = np.maximum(np.abs(ref), 1e-300)
+        rel = np.abs(got - ref) / scale
+        worst = np.unravel_index(np.argmax(rel), rel.shape)
+        assert rel.max() <= 1e-9, (kind, lanes, worst, got[worst], ref[worst])
+
+
+def test_batch_metrics_columns_follow_the_scalar_layout():
+    # evaluate_rows (tuner, fjr-compare, Monte Carlo) is the batch kernel with METRICS columns
+    from fjr_rt.batch import evaluate_rows, sequential_metrics
+
+    cfg = _config("afc")
+    got = evaluate_rows(cfg, pack_controller(cfg)[None, :])[0]
+    ref = sequential_metrics(cfg)
+    assert len(got) == len(METRICS)
+    np.testing.assert_array_equal(got, ref)
