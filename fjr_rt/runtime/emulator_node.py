@@ -180,7 +180,8 @@ class EmulatorNode(BusNode):
 
     def record(self, step: int, t: float) -> None:
         x = self.x
-        self.rec.row((step, t, time.time(), *map(float, x), float(self.u_applied[0]), float(self.u_applied[1]),
+        # raw values only: the recorder's writer thread formats them, off the cycle
+        self.rec.row((step, t, time.time(), *x.tolist(), self.u_applied[0], self.u_applied[1],
                       int(self.enabled), int(self.latched), self.applied_seq))
 
     # -- lock-step -----------------------------------------------------------------

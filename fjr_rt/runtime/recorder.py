@@ -7,6 +7,12 @@ A run directory holds
     events.jsonl  state changes, faults, start/stop, one JSON object per line (flushed at once)
     summary.json  written at the end: counters and timing statistics
 After a kill the files are complete up to the last flush; after a clean stop, complete.
+
+The real-time cycle only appends: :meth:`RunRecorder.row` queues the values as they are and
+:meth:`RunRecorder.frame` queues the message; a writer thread formats them (shortest-repr
+CSV, candump lines), writes and flushes every ``flush_interval / 2`` (<= 50 ms by default),
+in small chunks that give the interpreter back to the cycle. Lossless: the queues are
+unbounded between drains (a drain empties them) and :meth:`close` drains what is left.
 """
 
 from __future__ import annotations
@@ -14,7 +20,9 @@ from __future__ import annotations
 import json
 import os
 import re
+import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -42,8 +50,13 @@ def log_channel(channel: str) -> str:
 
 
 class RunRecorder:
+    """Records of one run (see the module docstring); ``row``/``frame`` are cheap appends."""
+
+    #: items formatted between two yields of the interpreter to the real-time thread
+    CHUNK = 32
+
     def __init__(self, out_dir: str | Path, columns: Sequence[str], channel: str = "can0",
-                 flush_interval: float = FLUSH_INTERVAL) -> None:
+                 flush_interval: float = FLUSH_INTERVAL, writer_thread: bool = True) -> None:
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.channel = log_channel(channel)
@@ -54,42 +67,80 @@ class RunRecorder:
         if self._trace.tell() == 0:
             self._trace.write(",".join(self.columns) + "\n")
         self._events = open(self.dir / "events.jsonl", "w", buffering=1)
-        self._rows: list[str] = []
+        # deque.append / popleft are atomic: the cycle appends, the writer pops
+        self._pending_rows: deque = deque()
+        self._pending_frames: deque = deque()
+        self._drain_lock = threading.Lock()
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
         self.rows_written = 0
         self.frames_written = 0
         self.closed = False
+        self._stop = threading.Event()
+        self._writer: threading.Thread | None = None
+        self.writer_error: BaseException | None = None
+        if writer_thread:
+            self._writer = threading.Thread(target=self._writer_loop, name="fjr-recorder",
+                                            daemon=True)
+            self._writer.start()
 
-    # -- recording -----------------------------------------------------------------
+    # -- recording (hot path: appends only) -----------------------------------------
     def frame(self, msg: can.Message) -> None:
         """Log one frame (sent or received); ``msg.timestamp`` must be set."""
         msg.channel = self.channel  # udp_multicast reports its group address as the channel
-        self._frame_writer.on_message_received(msg)
+        self._pending_frames.append(msg)
         self.frames_written += 1
 
     def row(self, values: Iterable[Any]) -> None:
         """One trace row; floats as their shortest round-trip repr (bit-exact on reading)."""
-        self._rows.append(",".join(map(_fmt, values)))
+        self._pending_rows.append(values if isinstance(values, tuple) else tuple(values))
         self.rows_written += 1
 
     def event(self, kind: str, **fields: Any) -> None:
         rec = {"t": time.time(), "event": kind, **fields}
         self._events.write(json.dumps(rec, default=str) + "\n")
 
+    # -- writing (writer thread, or the caller without one) -----------------------------
+    def _drain(self, yield_between_chunks: bool) -> None:
+        with self._drain_lock:
+            rows = self._pending_rows
+            frames = self._pending_frames
+            lines: list[str] = []
+            while rows:
+                lines.append(",".join(map(_fmt, rows.popleft())))
+                if yield_between_chunks and len(lines) % self.CHUNK == 0:
+                    time.sleep(0)
+            if lines:
+                self._trace.write("\n".join(lines) + "\n")
+            n = 0
+            while frames:
+                self._frame_writer.on_message_received(frames.popleft())
+                n += 1
+                if yield_between_chunks and n % self.CHUNK == 0:
+                    time.sleep(0)
+            self._trace.flush()
+            self._frames.flush()
+            self._events.flush()
+            self._last_flush = time.monotonic()
+
+    def _writer_loop(self) -> None:
+        try:
+            while not self._stop.wait(self.flush_interval / 2):
+                self._drain(True)
+        except BaseException as exc:  # noqa: BLE001 - kept for close(); the cycle must not die
+            self.writer_error = exc
+
     def maybe_flush(self, t: float | None = None) -> None:
+        """Flush if ``flush_interval`` has passed (a no-op while the writer thread runs)."""
+        if self._writer is not None and self._writer.is_alive():
+            return
         t = time.monotonic() if t is None else t
         if t - self._last_flush >= self.flush_interval:
             self.flush()
 
     def flush(self) -> None:
-        if self._rows:
-            self._trace.write("\n".join(self._rows) + "\n")
-            self._rows.clear()
-        self._trace.flush()
-        self._frames.flush()
-        self._events.flush()
-        self._last_flush = time.monotonic()
+        """Format and write everything queued, then flush the files (synchronous)."""
+        self._drain(False)
 
     def write_summary(self, summary: dict) -> None:
         atomic_write_text(self.dir / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
@@ -97,6 +148,9 @@ class RunRecorder:
     def close(self) -> None:
         if self.closed:
             return
+        self._stop.set()
+        if self._writer is not None:
+            self._writer.join()
         self.flush()
         for f in (self._trace, self._frames, self._events):
             f.close()
