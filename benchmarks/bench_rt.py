@@ -1,0 +1,147 @@
+"""Real-time benchmark (not a test): a 20 s real-time controller/emulator pair on the
+configured bus (udp_multicast on loopback by default), and, when ``cyclictest`` (Debian
+rt-tests) is installed, a cyclictest of the same length in the same run: the host's floor.
+
+    .venv/bin/python benchmarks/bench_rt.py [--duration 20] [--case 1] [--config bus.yaml]
+                                            [--no-cyclictest] [--keep DIR]
+
+Prints the controller's period error p50 / p99 / p99.9 (from its trace.csv, one sample per
+cycle) beside cyclictest's (from its latency histogram, 1 kHz like the controller), their
+ratio (target p99 ratio <= 2), and compute per cycle p50 / p99 / p99.9 of the controller
+(trace.csv) and median / p99 of the emulator (summary.json). The figures are reported,
+never asserted; the load average is printed with them (the machine may be shared).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def pct(a: np.ndarray) -> tuple[float, float, float]:
+    return tuple(float(np.percentile(a, q)) for q in (50, 99, 99.9))
+
+
+def cyclictest(duration: float) -> tuple[float, float, float, float] | None:
+    """(p50, p99, p99.9, max) in us of a 1 kHz cyclictest of ``duration`` s, or None."""
+    exe = shutil.which("cyclictest")
+    if exe is None:
+        return None
+    cmd = [exe, "-q", "-m", "-p", "50", "-i", "1000", "-D", f"{int(round(duration))}",
+           "-h", "20000"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 60)
+    if proc.returncode != 0:  # no RT privileges: retry without -p / -m
+        cmd = [exe, "-q", "-i", "1000", "-D", f"{int(round(duration))}", "-h", "20000"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 60)
+        if proc.returncode != 0:
+            print(f"cyclictest failed: {proc.stderr.strip()[:200]}")
+            return None
+    counts = {}
+    overflow = 0
+    mx = None
+    for line in proc.stdout.splitlines():
+        parts = line.split()
+        if line.startswith("#"):
+            if "Histogram Overflows" in line:
+                overflow = int(parts[-1])
+            if "Max Latencies" in line:
+                mx = float(parts[-1])
+            continue
+        if len(parts) == 2 and parts[0].isdigit():
+            counts[int(parts[0])] = int(parts[1])
+    if not counts:
+        return None
+    us = np.array(sorted(counts))
+    n = np.array([counts[u] for u in us], dtype=float)
+    total = n.sum() + overflow
+    cdf = np.cumsum(n) / total
+
+    def q(f):
+        i = np.searchsorted(cdf, f)
+        return float(us[i]) if i < len(us) else float("inf")
+
+    return q(0.5), q(0.99), q(0.999), (mx if mx is not None else float(us[n > 0].max()))
+
+
+def read_trace(path: Path) -> tuple[list[str], np.ndarray]:
+    with open(path) as f:
+        cols = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return cols, data
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--case", type=int, default=1)
+    ap.add_argument("--config", help="YAML overlay for both processes (e.g. a vcan0 bus)")
+    ap.add_argument("--no-cyclictest", action="store_true")
+    ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
+    args = ap.parse_args(argv)
+
+    hil = Path(sys.executable).with_name("fjr-hil")
+    print(f"bench_rt: {os.cpu_count()} CPUs, case {args.case}, {args.duration:g} s real time, "
+          f"load average {load()}")
+    with tempfile.TemporaryDirectory(prefix="fjr-bench-rt-") as tmp:
+        out = Path(args.keep) if args.keep else Path(tmp) / "run"
+        cmd = [str(hil), "--case", str(args.case), "--mode", "realtime", "--duration",
+               str(args.duration), "--out", str(out)]
+        if args.config:
+            cmd += ["--config", args.config]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 10 + 300)
+        if proc.returncode != 0:
+            print(f"fjr-hil failed ({proc.returncode}): {proc.stderr.strip()[-400:]}")
+            return 1
+        cols, c = read_trace(out / "controller" / "trace.csv")
+        late = c[:, cols.index("late_us")]
+        comp = c[:, cols.index("compute_us")]
+        esum = json.loads((out / "emulator" / "summary.json").read_text())
+    print(f"  load average after the pair {load()}")
+    l50, l99, l999 = pct(late)
+    c50, c99, c999 = pct(comp)
+    print(f"controller period error  p50 {l50:8.1f}  p99 {l99:8.1f}  p99.9 {l999:8.1f}  max "
+          f"{late.max():8.1f} us  ({len(late)} cycles)")
+    print(f"controller compute       p50 {c50:8.1f}  p99 {c99:8.1f}  p99.9 {c999:8.1f} us "
+          f"(target p99 <= 100 us)")
+    ec = _find(esum, "compute")
+    if ec:
+        print(f"emulator   compute       p50 {ec.get('median_us', float('nan')):8.1f}  p99 "
+              f"{ec.get('p99_us', float('nan')):8.1f}  max {ec.get('max_us', float('nan')):8.1f} us "
+              f"(target p99 <= 150 us)")
+    if not args.no_cyclictest:
+        ct = cyclictest(args.duration)
+        if ct is None:
+            print("cyclictest: not installed (apt-get install rt-tests) or failed: no floor")
+        else:
+            print(f"cyclictest 1 kHz         p50 {ct[0]:8.1f}  p99 {ct[1]:8.1f}  p99.9 {ct[2]:8.1f}  "
+                  f"max {ct[3]:8.1f} us  (load average {load()})")
+            print(f"ratio controller / cyclictest: p50 {l50 / max(ct[0], 1):.2f}  p99 "
+                  f"{l99 / max(ct[1], 1):.2f} (target <= 2)  p99.9 {l999 / max(ct[2], 1):.2f}")
+    return 0
+
+
+def _find(d, key):
+    """The first dict value under ``key`` anywhere in a nested summary."""
+    if isinstance(d, dict):
+        if key in d and isinstance(d[key], dict):
+            return d[key]
+        for v in d.values():
+            r = _find(v, key)
+            if r:
+                return r
+    return None
+
+
+if __name__ == "__main__":
+    sys.exit(main())
