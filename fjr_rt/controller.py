@@ -1,8 +1,8 @@
-"""Controllers, one step per control period (SYSTEM.md §3), compiled.
+"""Controllers, one step per control period (docs/model.md §3), compiled.
 
 The offline loop, the tuner and the real-time process all call :func:`controller_step`.
 It is a pure function: it takes the controller state, the measurements and the
-reference, and returns the motor voltages and the new state (the input state is
+desired trajectory, and returns the motor voltages and the new state (the input state is
 not modified).
 
 Adaptive fuzzy controller ("afc"), per joint, decentralized:
@@ -13,6 +13,20 @@ Adaptive fuzzy controller ("afc"), per joint, decentralized:
     u = sat(Theta . xi(e, de) + Kb_nom e, +-u_max)
     Theta_{k+1} = Theta_k + Ts gamma1 e_k xi_k / Kb_nom      (forward Euler)
 At the first step there is no previous sample: the differences are taken as zero.
+
+Adaptive fuzzy controller with reference feed-forward ("afc_ff", ours, beyond the paper):
+the same fuzzy inner loop, with
+    I_k = I_{k-1} + Ts E_k, frozen while the previous command was saturated and E pushes
+          further into that limit (conditional integration, anti-windup)
+    theta_md = (theta_d + kp E + kd dE + ki I) / r_nom       (link-unit gains, rotor radians)
+    Theta_{k+1} = P_box(Theta_k + Ts (gamma1 e_k xi_k / Kb_nom - leak Theta_k))
+where leak (1/s) is the sigma-modification and P_box clips every entry to [-box, box] V
+(box = 0: no projection). An optional slew-rate limit bounds |u_k - u_{k-1}| <= slew Ts.
+Optional gravity feed-forward (nominal model): theta_md += g(theta_d) / (K r_nom), the static
+spring deflection the reference needs (what the integrator would otherwise build up).
+
+Every kind: with ``C_DELAY`` = 1 the command computed at period k is sent at k + 1 (one
+extra period of transport latency, what the real-time loop adds; the robust cost uses it).
 """
 
 from __future__ import annotations
@@ -20,28 +34,26 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from plant_emulator.numba_cache import cached_njit
 
 from .fuzzy import N_RULES, firing_strengths_lane
-
-# ---- controller kinds ----------------------------------------------------------------
-KIND_AFC = 0
-KIND_CASCADE_PD = 1
-KIND_FBL = 2
-CONTROLLER_KINDS = {"afc": KIND_AFC, "cascade_pd": KIND_CASCADE_PD, "fbl": KIND_FBL}
-
-# ---- parameter vector layout ---------------------------------------------------------
-C_TS, C_KP, C_KD, C_KI, C_GAMMA1, C_KB, C_SIGMA, C_UMAX = range(8)
-C_ALPHA_OUTER, C_ALPHA_INNER = 8, 9  # derivative low-pass coefficients exp(-2 pi fc Ts), 0 = raw
-C_INNER_KP, C_INNER_KD = 10, 11  # cascade PD voltage loop gains, V/rad and V s/rad
-C_R_NOM, C_L_NOM, C_FBL_ALPHA = 12, 13, 14  # feedback-linearizing law (12)
-N_CONTROLLER_PARAMS = 16
+# the kinds and the parameter vector layout are defined once, in fjr_rt.kinds (re-exported here:
+# the kernels read them as compile-time globals)
+from .kinds import (  # noqa: F401
+    C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
+    C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, KIND_AFC, KIND_CASCADE_PD,
+    KIND_FBL, N_CONTROLLER_PARAMS, KIND_AFC_FF, C_DELAY, C_GEAR_NOM, C_LEAK, C_THETA_BOX,
+    C_SLEW, C_ANTI_WINDUP, C_GRAV_A, C_GRAV_B, C_K_NOM1, C_K_NOM2, C_GRAV_FF,
+)
 
 # ---- state layout, per joint row -----------------------------------------------------
 S_E_PREV, S_SMALL_E_PREV, S_INTEGRAL, S_DE_FILT, S_SMALL_DE_FILT, S_STARTED = range(6)
 S_IA_PREV, S_THETA_MD_PREV = 6, 7
 S_THETA = 8  # nine adaptive parameters
-N_STATE_COLS = S_THETA + N_RULES
+S_U_PREV = S_THETA + N_RULES  # last command computed (slew limit), V
+S_U_PEND = S_U_PREV + 1  # command waiting one period (C_DELAY = 1), V
+S_SAT_DIR = S_U_PREV + 2  # -1 / 0 / +1: the last command sat at -u_max / inside / +u_max
+N_STATE_COLS = S_SAT_DIR + 1
 
 # ---- diagnostics layout, per joint row: E, e, de, theta_md, xi[9] ----------------------
 D_E, D_SMALL_E, D_SMALL_DE, D_THETA_MD, D_XI = range(5)
@@ -53,34 +65,67 @@ def initial_state() -> np.ndarray:
     return np.zeros((2, N_STATE_COLS))
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def _saturate(u: float, umax: float) -> float:
     """u clamped to +-umax (selects, no branch)."""
     u = umax if u > umax else u
     return -umax if u < -umax else u
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def _outer_pid(j, theta_d, theta, cp, st, lane):
-    """PID outer loop on the link angle of joint j, lane ``lane``: desired rotor angle theta_md
-    (rotor rad). Updates st[j, :, lane]."""
+    """PID outer loop on the link angle: desired rotor angle theta_md (rotor rad). Updates st."""
     ts = cp[C_TS, lane]
     err = theta_d - theta
-    d_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else (err - st[j, S_E_PREV, lane]) / ts
+    if st[j, S_STARTED, lane] == 0.0:
+        d_raw = 0.0
+    else:
+        d_raw = (err - st[j, S_E_PREV, lane]) / ts
     a = cp[C_ALPHA_OUTER, lane]
     d_err = a * st[j, S_DE_FILT, lane] + (1.0 - a) * d_raw
     st[j, S_DE_FILT, lane] = d_err
     st[j, S_E_PREV, lane] = err
-    integral = st[j, S_INTEGRAL, lane] + ts * err
-    st[j, S_INTEGRAL, lane] = integral
-    return cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * integral
+    st[j, S_INTEGRAL, lane] += ts * err
+    return cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * st[j, S_INTEGRAL, lane]
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
+def _outer_ff(j, theta_d, theta, cp, st, lane):
+    """afc_ff outer loop: theta_md = (theta_d + kp E + kd dE + ki I) / r_nom, anti-windup on I."""
+    ts = cp[C_TS, lane]
+    err = theta_d - theta
+    if st[j, S_STARTED, lane] == 0.0:
+        d_raw = 0.0
+    else:
+        d_raw = (err - st[j, S_E_PREV, lane]) / ts
+    a = cp[C_ALPHA_OUTER, lane]
+    d_err = a * st[j, S_DE_FILT, lane] + (1.0 - a) * d_raw
+    st[j, S_DE_FILT, lane] = d_err
+    st[j, S_E_PREV, lane] = err
+    sat = st[j, S_SAT_DIR, lane]
+    # a positive E asks for more rotor angle, i.e. more positive voltage
+    if cp[C_ANTI_WINDUP, lane] == 0.0 or sat == 0.0 or sat * err < 0.0:
+        st[j, S_INTEGRAL, lane] += ts * err
+    return (theta_d + cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * st[j, S_INTEGRAL, lane]) / cp[C_GEAR_NOM, lane]
+
+
+@cached_njit(inline="always")
+def gravity_deflection_lane(j, theta_d, cp, lane):
+    """Nominal static spring deflection g_j(theta_d) / K_j of joint j (link rad)."""
+    c12 = math.cos(theta_d[0, lane] + theta_d[1, lane])
+    if j == 0:
+        return (cp[C_GRAV_A, lane] * c12 + cp[C_GRAV_B, lane] * math.cos(theta_d[0, lane])) / cp[C_K_NOM1, lane]
+    return cp[C_GRAV_A, lane] * c12 / cp[C_K_NOM2, lane]
+
+
+@cached_njit(inline="always")
 def _inner_error(j, theta_md, theta_m, cp, st, lane):
-    """Rotor-angle error e and its filtered difference de. Updates st[j, :, lane]."""
+    """Rotor-angle error e and its filtered difference de. Updates st."""
     e = theta_md - theta_m
-    de_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else (e - st[j, S_SMALL_E_PREV, lane]) / cp[C_TS, lane]
+    if st[j, S_STARTED, lane] == 0.0:
+        de_raw = 0.0
+    else:
+        de_raw = (e - st[j, S_SMALL_E_PREV, lane]) / cp[C_TS, lane]
     a = cp[C_ALPHA_INNER, lane]
     de = a * st[j, S_SMALL_DE_FILT, lane] + (1.0 - a) * de_raw
     st[j, S_SMALL_DE_FILT, lane] = de
@@ -88,13 +133,12 @@ def _inner_error(j, theta_md, theta_m, cp, st, lane):
     return e, de
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
     """One control period of simulation lane ``lane`` (both joints): every law in one place.
 
     st (2, N_STATE_COLS, L), theta / theta_m / ia / theta_d / u_out (2, L), cp
-    (N_CONTROLLER_PARAMS, L), diag (2, N_DIAG, L). ``kind`` is the same for every lane (a
-    loop over lanes of one kind vectorizes; see :func:`controller_step_lanes`).
+    (N_CONTROLLER_PARAMS, L), diag (2, N_DIAG, L); ``kind`` is the same for every lane.
     """
     ts = cp[C_TS, lane]
     kb = cp[C_KB, lane]
@@ -102,9 +146,41 @@ def _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
     for j in range(2):
         started = st[j, S_STARTED, lane]
         theta_md_prev = st[j, S_THETA_MD_PREV, lane]
-        theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+        if kind == KIND_AFC_FF:
+            theta_md = _outer_ff(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+            if cp[C_GRAV_FF, lane] != 0.0:
+                theta_md += gravity_deflection_lane(j, theta_d, cp, lane) / cp[C_GEAR_NOM, lane]
+        else:
+            theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
         e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
-        if kind == KIND_AFC:
+        if kind == KIND_AFC_FF:
+            xi = diag[j, D_XI:]
+            firing_strengths_lane(e, de, cp[C_SIGMA, lane], xi, lane)
+            u_d = 0.0
+            for k in range(N_RULES):
+                u_d += st[j, S_THETA + k, lane] * xi[k, lane]
+            u = u_d + kb * e
+            slew = cp[C_SLEW, lane]
+            if slew > 0.0 and started != 0.0:
+                du_max = slew * ts
+                u_prev = st[j, S_U_PREV, lane]
+                if u > u_prev + du_max:
+                    u = u_prev + du_max
+                elif u < u_prev - du_max:
+                    u = u_prev - du_max
+            u = _saturate(u, umax)
+            gain = ts * cp[C_GAMMA1, lane] * e / kb
+            leak = ts * cp[C_LEAK, lane]
+            box = cp[C_THETA_BOX, lane]
+            for k in range(N_RULES):
+                th = st[j, S_THETA + k, lane] + gain * xi[k, lane] - leak * st[j, S_THETA + k, lane]
+                if box > 0.0:
+                    if th > box:
+                        th = box
+                    elif th < -box:
+                        th = -box
+                st[j, S_THETA + k, lane] = th
+        elif kind == KIND_AFC:
             xi = diag[j, D_XI:]
             firing_strengths_lane(e, de, cp[C_SIGMA, lane], xi, lane)
             u_d = 0.0
@@ -117,16 +193,30 @@ def _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
         elif kind == KIND_CASCADE_PD:
             u = _saturate(cp[C_INNER_KP, lane] * e + cp[C_INNER_KD, lane] * de, umax)
         else:  # KIND_FBL: law (12) with the nominal motor model
-            d_ia = 0.0 if started == 0.0 else (ia[j, lane] - st[j, S_IA_PREV, lane]) / ts
-            d_theta_md = 0.0 if started == 0.0 else (theta_md - theta_md_prev) / ts
+            if started == 0.0:
+                d_ia = 0.0
+                d_theta_md = 0.0
+            else:
+                d_ia = (ia[j, lane] - st[j, S_IA_PREV, lane]) / ts
+                d_theta_md = (theta_md - theta_md_prev) / ts
             u = _saturate(
-                cp[C_R_NOM, lane] * ia[j, lane] + cp[C_L_NOM, lane] * d_ia
-                + kb * (d_theta_md + cp[C_FBL_ALPHA, lane] * e),
+                cp[C_R_NOM, lane] * ia[j, lane] + cp[C_L_NOM, lane] * d_ia + kb * (d_theta_md + cp[C_FBL_ALPHA, lane] * e),
                 umax,
             )
         st[j, S_IA_PREV, lane] = ia[j, lane]
         st[j, S_THETA_MD_PREV, lane] = theta_md
         st[j, S_STARTED, lane] = 1.0
+        st[j, S_U_PREV, lane] = u
+        if u >= umax:
+            st[j, S_SAT_DIR, lane] = 1.0
+        elif u <= -umax:
+            st[j, S_SAT_DIR, lane] = -1.0
+        else:
+            st[j, S_SAT_DIR, lane] = 0.0
+        if cp[C_DELAY, lane] > 0.0:
+            u_now = st[j, S_U_PEND, lane]
+            st[j, S_U_PEND, lane] = u
+            u = u_now
         u_out[j, lane] = u
         diag[j, D_E, lane] = theta_d[j, lane] - theta[j, lane]
         diag[j, D_SMALL_E, lane] = e
@@ -134,11 +224,12 @@ def _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
         diag[j, D_THETA_MD, lane] = theta_md
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes) -> None:
     """One control period of ``lanes`` independent controllers of one ``kind`` (lane layout of
     :func:`_step_lane`). The kind is dispatched once, outside the loop over lanes, so each
-    loop is branch-free over lanes; a new kind is a new branch in :func:`_step_lane` only.
+    loop is branch-free over the kind; a new kind is a new branch in :func:`_step_lane` only
+    (the last loop serves every kind not listed here).
     """
     if kind == KIND_AFC:
         for lane in range(lanes):
@@ -151,7 +242,7 @@ def controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag
             _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
 
 
-@njit(cache=True)
+@cached_njit
 def controller_step_inplace(
     kind: int,
     st: np.ndarray,
@@ -166,7 +257,7 @@ def controller_step_inplace(
     """Allocation-free core of :func:`controller_step`: updates the state ``st`` in place.
 
     diag (2, N_DIAG) receives per joint: E, e, de, theta_md, then the nine firing
-    strengths xi used this period (AFC only). The 1-lane case of :func:`controller_step_lanes`
+    strengths xi used this period (AFC kinds). The 1-lane case of :func:`controller_step_lanes`
     (what the real-time controller calls).
     """
     controller_step_lanes(
@@ -176,7 +267,14 @@ def controller_step_inplace(
         u_out.reshape((2, 1)), diag.reshape((2, diag.shape[1], 1)), 1)
 
 
-@njit(cache=True)
+@cached_njit
+def gravity_deflection(j: int, theta_d: np.ndarray, cp: np.ndarray) -> float:
+    """Nominal static spring deflection g_j(theta_d) / K_j of joint j (link rad)."""
+    return gravity_deflection_lane(j, np.ascontiguousarray(theta_d).reshape((2, 1)),
+                                   np.ascontiguousarray(cp).reshape((cp.size, 1)), 0)
+
+
+@cached_njit
 def controller_step(kind: int, state: np.ndarray, theta: np.ndarray, theta_m: np.ndarray,
                     ia: np.ndarray, theta_d: np.ndarray, cp: np.ndarray):
     """One control period: returns (u (2,) volts, new_state, diag (2, N_DIAG)). ``state`` is not modified."""
@@ -187,7 +285,7 @@ def controller_step(kind: int, state: np.ndarray, theta: np.ndarray, theta_m: np
     return u, new_state, diag
 
 
-@njit(cache=True)
+@cached_njit
 def theta_norm(st: np.ndarray, j: int) -> float:
     """Euclidean norm of joint j's adaptive parameters (summed in rule order)."""
     s = 0.0
@@ -203,7 +301,9 @@ def lowpass_coefficient(cutoff_hz: float | None, ts: float) -> float:
     return math.exp(-2.0 * math.pi * cutoff_hz * ts)
 
 
-@njit(cache=True)
-def reference(t: float, amplitude: float, duration: float) -> float:
-    """Desired link angle theta_d(t) = A (1 - cos(pi t / T)), rad."""
-    return amplitude * (1.0 - math.cos(math.pi * t / duration))
+@cached_njit
+def trajectory(t: float, amplitude: float, half_period: float) -> float:
+    """The desired link angle theta_d(t) = A (1 - cos(pi t / T)), rad (config: simulation.trajectory).
+
+    Not to be confused with the stiff reference solver (:mod:`plant_emulator.reference`)."""
+    return amplitude * (1.0 - math.cos(math.pi * t / half_period))

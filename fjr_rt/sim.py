@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from plant_emulator.numba_cache import cached_njit
 
 from plant_emulator.dynamics import inside_envelope, inside_envelope_lane, rk4_lanes, rk4_period_work
 from plant_emulator.params import N_STATES, pack_plant
@@ -24,9 +27,12 @@ from plant_emulator.sensors import (
 
 from .config import Config
 from .controller import (
-    C_ALPHA_INNER, C_ALPHA_OUTER, C_FBL_ALPHA, C_GAMMA1, C_INNER_KD, C_INNER_KP, C_KB, C_KD, C_KI,
-    C_KP, C_L_NOM, C_R_NOM, C_SIGMA, C_TS, C_UMAX, CONTROLLER_KINDS, N_CONTROLLER_PARAMS,
-    N_DIAG, controller_step_inplace, controller_step_lanes, initial_state, theta_norm, lowpass_coefficient, reference, S_THETA,
+    D_SMALL_DE, D_SMALL_E, D_THETA_MD, N_DIAG, N_STATE_COLS, controller_step_inplace, controller_step_lanes, initial_state,
+    lowpass_coefficient, theta_norm, trajectory,
+)
+from .kinds import (
+    C_ALPHA_INNER, C_ALPHA_OUTER, C_KD, C_KI, C_KP, C_TS, C_UMAX, N_CONTROLLER_PARAMS, PARAMS,
+    kind_code, C_ANTI_WINDUP, C_DELAY, C_GRAV_FF, C_GRAV_A, C_GRAV_B, C_K_NOM1, C_K_NOM2,
 )
 
 #: Penalty cost of a run that diverges or leaves the envelope (finite, never an exception).
@@ -39,22 +45,39 @@ TRACE_COLUMNS = (
     "theta_md1", "theta_md2", "Theta_norm1", "Theta_norm2",
 )
 N_TRACE = len(TRACE_COLUMNS)
+# first column of each group (joint j at +j; the state x at T_X + i, i < N_STATES)
+T_T = TRACE_COLUMNS.index("t")
+T_THETA_D = TRACE_COLUMNS.index("theta_d1")
+T_X = TRACE_COLUMNS.index("theta1")
+T_U = TRACE_COLUMNS.index("u1")
+T_E = TRACE_COLUMNS.index("E1")
+T_SMALL_E = TRACE_COLUMNS.index("e1")
+T_DE = TRACE_COLUMNS.index("de1")
+T_THETA_MD = TRACE_COLUMNS.index("theta_md1")
+T_THETA_NORM = TRACE_COLUMNS.index("Theta_norm1")
 
 
 def pack_controller(cfg: Config) -> np.ndarray:
-    """Flatten the controller config into the kernel's float64 vector."""
+    """Flatten the controller config into the kernel's float64 vector (layout: fjr_rt.kinds.PARAMS)."""
     c = cfg.controller
     cp = np.zeros(N_CONTROLLER_PARAMS)
-    cp[C_TS] = c.ts
-    cp[C_KP], cp[C_KD], cp[C_KI] = c.gains.kp, c.gains.kd, c.gains.ki
-    cp[C_GAMMA1] = c.gamma1
-    cp[C_KB] = c.kb_nominal
-    cp[C_SIGMA] = c.sigma
-    cp[C_UMAX] = c.u_max
+    for param in PARAMS:
+        if param.path is not None:
+            value = c
+            for part in param.path:
+                value = getattr(value, part)
+            cp[param.index] = value
     cp[C_ALPHA_OUTER] = lowpass_coefficient(c.derivative_cutoff_hz, c.ts)
     cp[C_ALPHA_INNER] = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
-    cp[C_INNER_KP], cp[C_INNER_KD] = c.inner_kp, c.inner_kd
-    cp[C_R_NOM], cp[C_L_NOM], cp[C_FBL_ALPHA] = c.r_nominal, c.l_nominal, c.fbl_alpha
+    cp[C_DELAY] = float(cfg.simulation.command_delay)
+    cp[C_ANTI_WINDUP] = 1.0 if c.anti_windup else 0.0
+    cp[C_GRAV_FF] = 1.0 if c.gravity_feedforward else 0.0
+    # the controller's model for the gravity feed-forward: the configured plant *before*
+    # ``scale`` (the nominal plant; case 3 and the Monte Carlo perturb only the true plant)
+    links = cfg.plant.links
+    cp[C_GRAV_A] = links.m2 * links.l2 * links.g
+    cp[C_GRAV_B] = (links.m1 + links.m2) * links.l1 * links.g
+    cp[C_K_NOM1], cp[C_K_NOM2] = cfg.plant.motor.K
     return cp
 
 
@@ -70,22 +93,24 @@ ST_MEAN_U2, ST_MEAN_DU, ST_MAX_E1, ST_MAX_E2, ST_SAT = range(5)
 N_STATS = 5
 
 
-@njit(cache=True)
+@cached_njit
 def closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace):
     """Run ``steps`` control periods; fill ``trace`` (steps + 1, N_TRACE) if it has rows.
 
     Returns (cost CF, steps completed, diverged flag). CF = (1/T) sum Ts (E1^2 + E2^2)
-    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts.
+    over the samples t_0 .. t_{steps-1} (rectangle rule), T = steps Ts. A state leaving the
+    envelope or a non-finite controller output (command or theta_md) is divergence: the
+    cost is DIVERGED_COST.
     """
     return closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace,
                             np.zeros(0))
 
 
-@njit(cache=True)
+@cached_njit
 def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_period, trace, stats):
     """:func:`closed_loop_kernel`, also filling ``stats`` (ST_* layout) if it has N_STATS entries."""
     x = x0.copy()
-    st = np.zeros((2, S_THETA + 9))
+    st = np.zeros((2, N_STATE_COLS))
     theta = np.empty(2)
     theta_m = np.empty(2)
     ia = np.empty(2)
@@ -110,8 +135,8 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
     k = 0
     for k in range(steps + 1):
         t = k * ts
-        theta_d[0] = reference(t, amp[0], half_period)
-        theta_d[1] = reference(t, amp[1], half_period)
+        theta_d[0] = trajectory(t, amp[0], half_period)
+        theta_d[1] = trajectory(t, amp[1], half_period)
         measure(x, q, quant, theta, theta_m, ia)
         controller_step_inplace(kind, st, theta, theta_m, ia, theta_d, cp, u, diag)
         command_on_bus(u, q, quant, u_bus)
@@ -119,25 +144,29 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
         e2 = theta_d[1] - x[1]
         if record:
             row = trace[k]
-            row[0] = t
-            row[1] = theta_d[0]
-            row[2] = theta_d[1]
+            row[T_T] = t
             for i in range(N_STATES):
-                row[3 + i] = x[i]
-            row[13] = u_bus[0]
-            row[14] = u_bus[1]
-            row[15] = e1
-            row[16] = e2
+                row[T_X + i] = x[i]
+            row[T_E] = e1
+            row[T_E + 1] = e2
             for j in range(2):
-                row[17 + j] = diag[j, 1]
-                row[19 + j] = diag[j, 2]
-                row[21 + j] = diag[j, 3]
+                row[T_THETA_D + j] = theta_d[j]
+                row[T_U + j] = u_bus[j]
+                row[T_SMALL_E + j] = diag[j, D_SMALL_E]
+                row[T_DE + j] = diag[j, D_SMALL_DE]
+                row[T_THETA_MD + j] = diag[j, D_THETA_MD]
                 # Theta used to compute u_k is the one before this step's update; the norm
                 # recorded here is after it (the value entering step k+1)
-                row[23 + j] = theta_norm(st, j)
+                row[T_THETA_NORM + j] = theta_norm(st, j)
         if want_stats:
             max_e1 = max(max_e1, abs(e1))
             max_e2 = max(max_e2, abs(e2))
+        # a non-finite controller output (e.g. gains so large the state overflows) is
+        # divergence, not a silent 0 V on the bus
+        if not (math.isfinite(u[0]) and math.isfinite(u[1])
+                and math.isfinite(diag[0, D_THETA_MD]) and math.isfinite(diag[1, D_THETA_MD])):
+            diverged = True
+            break
         if k == steps:
             break
         acc += ts * (e1 * e1 + e2 * e2)
@@ -165,6 +194,23 @@ def closed_loop_core(x0, p, cp, kind, steps, substeps, q, quant, amp, half_perio
     return acc / total, steps, False
 
 
+@cached_njit(parallel=True)
+def cost_batch_kernel(gains, x0, p, cp, kind, steps, substeps, q, quant, amp, half_period):
+    """CF for each row (kp, kd, ki) of ``gains``, in parallel over rows (deterministic per row)."""
+    n = gains.shape[0]
+    out = np.empty(n)
+    empty = np.zeros((0, N_TRACE))
+    for i in prange(n):
+        cpi = cp.copy()
+        cpi[C_KP] = gains[i, 0]
+        cpi[C_KD] = gains[i, 1]
+        cpi[C_KI] = gains[i, 2]
+        cost, _, _ = closed_loop_kernel(x0, p, cpi, kind, steps, substeps, q, quant, amp,
+                                        half_period, empty)
+        out[i] = cost if math.isfinite(cost) else DIVERGED_COST
+    return out
+
+
 #: Columns of :func:`batch_kernel`'s output: CF, diverged flag, then the ST_* statistics.
 B_CF, B_DIVERGED = 0, 1
 N_BATCH_OUT = 2 + N_STATS
@@ -172,7 +218,7 @@ N_BATCH_OUT = 2 + N_STATS
 DEFAULT_LANES = 16
 
 
-@njit(cache=True, error_model="numpy")
+@cached_njit(error_model="numpy")
 def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, start,
                       lanes, out):
     """Rows start .. start + lanes - 1 of (x0s, ps, cps) as one block of SIMD lanes.
@@ -182,7 +228,8 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
     same CF, divergence and statistics; ``out[row]`` = (CF, diverged, ST_* ...). The rows
     share ``kind``, the horizon and the reference; the control period is row ``start``'s.
     A diverged lane is frozen (its accumulators stop, its state is reset to x0 so that
-    it computes harmless numbers) and the block stops when every lane has diverged.
+    it computes harmless numbers) and the block stops when every lane has diverged. A
+    non-finite controller output diverges a lane as it does the scalar loop.
     """
     n_cp = cps.shape[1]
     n_p = ps.shape[1]
@@ -197,7 +244,7 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
         for i in range(n_cp):
             cp[i, lane] = cps[start + lane, i]
     x0 = x.copy()
-    st = np.zeros((2, S_THETA + 9, lanes))
+    st = np.zeros((2, N_STATE_COLS, lanes))
     theta = np.empty((2, lanes))
     theta_m = np.empty((2, lanes))
     ia = np.empty((2, lanes))
@@ -223,8 +270,8 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
     n_alive = lanes
     for k in range(steps + 1):
         t = k * ts
-        td0 = reference(t, amp[0], half_period)
-        td1 = reference(t, amp[1], half_period)
+        td0 = trajectory(t, amp[0], half_period)
+        td1 = trajectory(t, amp[1], half_period)
         for lane in range(lanes):
             theta_d[0, lane] = td0
             theta_d[1, lane] = td1
@@ -237,7 +284,18 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
             e2 = td1 - x[1, lane]
             max_e1[lane] = max(max_e1[lane], abs(e1)) if live else max_e1[lane]
             max_e2[lane] = max(max_e2[lane], abs(e2)) if live else max_e2[lane]
-        if k == steps:
+        # a non-finite controller output is divergence (as in closed_loop_core)
+        died = 0
+        for lane in range(lanes):
+            finite = (u[0, lane] - u[0, lane] == 0.0) & (u[1, lane] - u[1, lane] == 0.0) \
+                & (diag[0, D_THETA_MD, lane] - diag[0, D_THETA_MD, lane] == 0.0) \
+                & (diag[1, D_THETA_MD, lane] - diag[1, D_THETA_MD, lane] == 0.0)
+            dies = alive[lane] and not finite
+            n_run[lane] = k + 1 if dies else n_run[lane]
+            died += dies
+            alive[lane] = alive[lane] and finite
+        n_alive -= died
+        if k == steps or n_alive == 0:
             break
         for lane in range(lanes):
             live = alive[lane]
@@ -281,7 +339,7 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
         out[row, 2 + ST_SAT] = s_sat[lane] / (2.0 * n)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@cached_njit(parallel=True, error_model="numpy")
 def batch_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, lanes):
     """(n, N_BATCH_OUT) for n independent closed loops (row i: x0s[i], ps[i], cps[i]).
 
@@ -324,29 +382,12 @@ def evaluate_batch(x0s: np.ndarray, ps: np.ndarray, cps: np.ndarray, kind: int, 
     return out
 
 
-@njit(cache=True, parallel=True)
-def cost_batch_kernel(gains, x0, p, cp, kind, steps, substeps, q, quant, amp, half_period):
-    """CF for each row (kp, kd, ki) of ``gains`` with the scalar kernel, in parallel over rows."""
-    n = gains.shape[0]
-    out = np.empty(n)
-    empty = np.zeros((0, N_TRACE))
-    for i in prange(n):
-        cpi = cp.copy()
-        cpi[C_KP] = gains[i, 0]
-        cpi[C_KD] = gains[i, 1]
-        cpi[C_KI] = gains[i, 2]
-        cost, _, _ = closed_loop_kernel(x0, p, cpi, kind, steps, substeps, q, quant, amp,
-                                        half_period, empty)
-        out[i] = cost if math.isfinite(cost) else DIVERGED_COST
-    return out
-
-
 @dataclass(frozen=True)
 class Trace:
     """A closed-loop run sampled at the control period (columns: :data:`TRACE_COLUMNS`)."""
 
     data: np.ndarray  # (n, N_TRACE)
-    cost: float  # CF of SYSTEM.md §5
+    cost: float  # CF of docs/model.md §5
     diverged: bool
     config: Config
 
@@ -358,22 +399,38 @@ class Trace:
         return np.stack([self[f"{stem}1"], self[f"{stem}2"]], axis=1)
 
 
-def kernel_args(cfg: Config):
-    """The positional arguments the kernels take after the controller params."""
+class KernelArgs(NamedTuple):
+    """The closed-loop kernels' common arguments, in their positional order
+    (``closed_loop_kernel(*kernel_args(cfg), trace)``)."""
+
+    x0: np.ndarray  # (N_STATES,) initial plant state
+    p: np.ndarray  # packed plant parameters (plant_emulator.params.pack_plant)
+    cp: np.ndarray  # packed controller parameters (pack_controller)
+    kind: int  # controller kind code (fjr_rt.kinds)
+    steps: int  # control periods
+    substeps: int  # RK4 steps per control period
+    q: np.ndarray  # quantization table (plant_emulator.sensors.quantization_table)
+    quant: bool  # quantize sensors and commands
+    amp: np.ndarray  # (2,) trajectory amplitudes, rad
+    half_period: float  # trajectory half period, s
+
+
+def kernel_args(cfg: Config) -> KernelArgs:
+    """The arguments the closed-loop kernels take, from ``cfg``."""
     sim = cfg.simulation
-    return (
+    return KernelArgs(
         cfg.plant.x0(), pack_plant(cfg.plant), pack_controller(cfg),
-        CONTROLLER_KINDS[cfg.controller.kind], n_steps(cfg), sim.substeps,
-        quantization_table(), sim.quantize, np.array(sim.reference.amplitude, dtype=float),
-        sim.reference.half_period,
+        kind_code(cfg.controller.kind), n_steps(cfg), sim.substeps,
+        quantization_table(), sim.quantize, np.array(sim.trajectory.amplitude, dtype=float),
+        sim.trajectory.half_period,
     )
 
 
 def simulate(cfg: Config) -> Trace:
     """Run the closed loop of ``cfg`` and return the recorded trace."""
-    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
-    trace = np.full((steps + 1, N_TRACE), np.nan)
-    cost, done, diverged = closed_loop_kernel(x0, p, cp, kind, steps, substeps, q, quant, amp, hp, trace)
+    ka = kernel_args(cfg)
+    trace = np.full((ka.steps + 1, N_TRACE), np.nan)
+    cost, done, diverged = closed_loop_kernel(*ka, trace)
     rows = done + 1 if not diverged else done
     return Trace(trace[:rows], float(cost), bool(diverged), cfg)
 
@@ -381,22 +438,21 @@ def simulate(cfg: Config) -> Trace:
 def cost_of_gains(cfg: Config, gains: np.ndarray, lanes: int | None = None) -> np.ndarray:
     """CF for each (kp, kd, ki) row of ``gains`` (n, 3), all cores, SIMD lanes (:func:`batch_kernel`);
     diverged runs cost DIVERGED_COST. Row i equals ``closed_loop_kernel`` of those gains."""
-    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
+    ka = kernel_args(cfg)
     g = np.atleast_2d(np.asarray(gains, dtype=np.float64))
     n = g.shape[0]
-    cps = np.tile(cp, (n, 1))
+    cps = np.tile(ka.cp, (n, 1))
     cps[:, C_KP], cps[:, C_KD], cps[:, C_KI] = g[:, 0], g[:, 1], g[:, 2]
-    out = evaluate_batch(np.tile(x0, (n, 1)), np.tile(p, (n, 1)), cps, kind, steps, substeps, q,
-                         quant, amp, hp, lanes)
+    out = evaluate_batch(np.tile(ka.x0, (n, 1)), np.tile(ka.p, (n, 1)), cps, ka.kind, ka.steps,
+                         ka.substeps, ka.q, ka.quant, ka.amp, ka.half_period, lanes)
     return out[:, B_CF].copy()
 
 
 def cost_of_gains_scalar(cfg: Config, gains: np.ndarray) -> np.ndarray:
     """:func:`cost_of_gains` through the scalar kernel, one closed loop per thread (the baseline
-    of benchmarks/bench_sim.py and the reference of tests/test_batch_kernel.py)."""
-    x0, p, cp, kind, steps, substeps, q, quant, amp, hp = kernel_args(cfg)
+    of benchmarks/bench_sim.py)."""
     g = np.ascontiguousarray(np.atleast_2d(gains), dtype=np.float64)
-    return cost_batch_kernel(g, x0, p, cp, kind, steps, substeps, q, quant, amp, hp)
+    return cost_batch_kernel(g, *kernel_args(cfg))
 
 
 def initial_controller_state() -> np.ndarray:

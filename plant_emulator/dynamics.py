@@ -1,4 +1,4 @@
-"""The plant: two-link flexible-joint arm driven by DC motors (SYSTEM.md §1), compiled.
+"""The plant: two-link flexible-joint arm driven by DC motors (docs/model.md §1), compiled.
 
 One implementation serves the offline simulation, the tuner, the emulator process
 and the scipy reference (which calls :func:`derivatives` through a thin wrapper).
@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .numba_cache import cached_njit
 
 from .trig import sin_cos
 
@@ -29,7 +29,7 @@ from .params import (
 )
 
 
-@njit(cache=True)
+@cached_njit
 def voltage_pulse(t: float, p: np.ndarray) -> float:
     """Periodic pulse disturbance at time t (s), V: amplitude while (t - delay) mod period < width*period."""
     amp = p[P_PULSE_AMP]
@@ -42,13 +42,13 @@ def voltage_pulse(t: float, p: np.ndarray) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@cached_njit
 def motor_voltage(t: float, u_cmd: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """Voltage at the motor terminals: drive saturation of the command plus the pulse disturbance."""
     _motor_voltage_lanes(t, u_cmd.reshape((2, 1)), p.reshape((p.size, 1)), out.reshape((2, 1)), 1)
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def _motor_voltage_lanes(t, u_cmd, p, out, lanes):
     """:func:`motor_voltage` of each lane l (column l of u_cmd (2, L), p (N_PLANT, L), out (2, L))."""
     for lane in range(lanes):
@@ -63,7 +63,7 @@ def _motor_voltage_lanes(t, u_cmd, p, out, lanes):
             out[i, lane] = u + d
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def derivatives_lane(t, x, u_motor, p, dx, lane) -> None:
     """The plant's state derivative of simulation lane ``lane``: dx[:, lane] = f(t, x[:, lane], ...).
 
@@ -119,7 +119,7 @@ def derivatives_lane(t, x, u_motor, p, dx, lane) -> None:
     dx[9, lane] = (u_motor[1, lane] - p[P_R + 1, lane] * x[9, lane] - p[P_KB + 1, lane] * x[7, lane]) / p[P_L + 1, lane]
 
 
-@njit(cache=True)
+@cached_njit
 def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx: np.ndarray) -> None:
     """State derivative dx = f(t, x, u_motor) (u_motor: voltage at the terminals, V)."""
     derivatives_lane(t, np.ascontiguousarray(x).reshape((N_STATES, 1)),
@@ -127,7 +127,7 @@ def derivatives(t: float, x: np.ndarray, u_motor: np.ndarray, p: np.ndarray, dx:
                      np.ascontiguousarray(p).reshape((p.size, 1)), dx.reshape((N_STATES, 1)), 0)
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def rk4_lanes(x, u_cmd, t0, ts, substeps, p, work, lanes) -> None:
     """Advance every lane of ``x`` (N_STATES, L) by one control period, u_cmd (2, L) held.
 
@@ -169,7 +169,7 @@ def rk4_lanes(x, u_cmd, t0, ts, substeps, p, work, lanes) -> None:
                 x[i, lane] += h / 6.0 * (k1[i, lane] + 2.0 * k2[i, lane] + 2.0 * k3[i, lane] + k4[i, lane])
 
 
-@njit(cache=True)
+@cached_njit
 def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int,
                     p: np.ndarray, work: np.ndarray) -> None:
     """:func:`rk4_period` with caller-owned scratch ``work`` (6, N_STATES): no allocation.
@@ -181,13 +181,13 @@ def rk4_period_work(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, subs
               substeps, p.reshape((p.size, 1)), work.reshape((6, N_STATES, 1)), 1)
 
 
-@njit(cache=True)
+@cached_njit
 def rk4_period(x: np.ndarray, u_cmd: np.ndarray, t0: float, ts: float, substeps: int, p: np.ndarray) -> None:
     """Advance ``x`` in place by one control period ``ts`` (s) with ``substeps`` RK4 steps, u_cmd held."""
     rk4_period_work(x, u_cmd, t0, ts, substeps, p, np.empty((6, N_STATES)))
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def inside_envelope_lane(x, p, lane) -> bool:
     """True when every state of lane ``lane`` (x (N_STATES, L), p (N_PLANT_PARAMS, L)) is finite and
     within the configured envelope (no early exit: vectorizable)."""
@@ -202,7 +202,7 @@ def inside_envelope_lane(x, p, lane) -> bool:
     return ok
 
 
-@njit(cache=True)
+@cached_njit
 def inside_envelope(x: np.ndarray, p: np.ndarray) -> bool:
     """True when every state is finite and within the configured envelope."""
     return inside_envelope_lane(np.ascontiguousarray(x).reshape((N_STATES, 1)),

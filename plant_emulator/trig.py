@@ -17,7 +17,7 @@ quadrant n mod 4 picks sign and function. Error <= 1 ulp for |x| <= 1e3, <= 2 ul
 
 from __future__ import annotations
 
-from numba import njit
+from .numba_cache import cached_njit
 
 _TWO_OVER_PI = 6.36619772367581382433e-01
 # pi/2 = _PIO2_1 + _PIO2_2 + _PIO2_3 (each with trailing zero bits: n * _PIO2_k exact)
@@ -41,7 +41,7 @@ _C5 = 2.08757232129817482790e-09
 _C6 = -1.13596475577881948265e-11
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def sin_cos(x: float) -> tuple[float, float]:
     """(sin x, cos x) of x in radians, both from one argument reduction."""
     n = (x * _TWO_OVER_PI + _ROUND) - _ROUND

@@ -18,7 +18,7 @@ import pytest
 
 from fjr_rt.batch import METRICS, PARAMETERS, draw_factors, perturbed_plant
 from fjr_rt.config import load_config
-from fjr_rt.controller import C_KI, C_KP, CONTROLLER_KINDS
+from fjr_rt.controller import C_DELAY, C_KI, C_KP, CONTROLLER_KINDS
 from fjr_rt.sim import (
     B_CF, B_DIVERGED, DIVERGED_COST, N_STATS, N_TRACE, closed_loop_core, evaluate_batch,
     kernel_args, pack_controller,
@@ -40,6 +40,10 @@ def _rows(cfg, seed: int):
     cps = np.tile(pack_controller(cfg), (N, 1))
     for name, (idx, _path) in PARAMETERS.items():
         cps[:, idx] *= rng.uniform(0.1, 6.0, N)
+        if cps[0, idx] == 0.0:  # an option off by default (slew limit, leak, box ...): on for some
+            on = rng.random(N) < 0.5
+            cps[on, idx] = rng.uniform(0.05, 20.0, int(on.sum()))
+    cps[rng.random(N) < 0.3, C_DELAY] = 1.0  # one period of command latency on some rows
     unstable = rng.random(N) < 0.3  # positive feedback on the outer loop
     cps[unstable, C_KP] *= -30.0
     cps[unstable, C_KI] *= -30.0

@@ -25,7 +25,8 @@ VOLATILE = ("wall_time_s", "evals_per_s", "workers")
 
 
 def _run(console_script, env, *args, timeout=120, check=True):
-    proc = subprocess.run([console_script("fjr-tune"), *args], env=env, capture_output=True,
+    # the final HIL bus check has its own test (tests/test_tune_bus.py)
+    proc = subprocess.run([console_script("fjr-tune"), *args, "--no-bus-check"], env=env, capture_output=True,
                           text=True, timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"fjr-tune {' '.join(args)} -> {proc.returncode}\n{proc.stderr}")
@@ -193,15 +194,15 @@ def test_tuning_yaml_holds_the_builtin_paper_defaults(repo_root):
     ({"pso": {"particles": 2.5}}, "tuning.pso.particles: expected an integer"),
     ({"pso": {"particles": True}}, "tuning.pso.particles: expected an integer"),
     ({"pso": {"boundary": "wrap"}}, "tuning.pso.boundary: must be one of"),
-    ({"ga": {"crossover_prob": 1.5}}, "tuning.ga.crossover_prob: must be <= 1"),
+    ({"ga": {"crossover_prob": 1.5}}, "tuning.ga.crossover_prob: must be in [0, 1]"),
     ({"ga": {"elite": 20}}, "tuning.ga.elite: must be < ga.population"),
     ({"ga": "sbx"}, "tuning.ga: expected a mapping"),
     ({"bounds": {"kp": [600, 0]}}, "tuning.bounds.kp: low must be < high"),
-    ({"bounds": {"kp": [-1, 600]}}, "tuning.bounds.kp[0]: must be >= 0"),
+    ({"bounds": {"kp": [-1, 600]}}, "tuning.bounds.kp[0]: must be in [0, 1e6]"),
     ({"bounds": {"kx": [0, 1]}}, "tuning.bounds.kx: unknown key"),
     ({"horizon": float("inf")}, "tuning.horizon: must be finite"),
     ({"horizon": "20 s"}, "tuning.horizon: expected a number or null"),
-    ({"trials": 0}, "tuning.trials: must be >= 1"),
+    ({"trials": 0}, "tuning.trials: must be in [1, 1e4]"),
     ({"iterations": 5}, "tuning.iterations: unknown key"),
 ])
 def test_malformed_tuning_section_names_the_key(section, message):

@@ -8,6 +8,7 @@ the offline simulation produces with :func:`plant_emulator.sensors.quantize`.
 Regenerate the shipped file with::
 
     python -m fjr_rt.protocol.dbc_gen > fjr_rt/data/fjr.dbc
+    python -m fjr_rt.protocol.dbc_gen --fd > fjr_rt/data/fjr_fd.dbc   # authenticated (CAN FD)
 
 (a test checks that the shipped file equals :func:`generate_dbc`).
 
@@ -19,6 +20,10 @@ Layout rules common to every frame (classic CAN, 11-bit ID, DLC 8, Intel order):
   (15 is reserved and always rejected);
 * bits 12..63: payload; bits not covered by a signal are reserved, sent as 0
   and a frame with a non-zero reserved bit is rejected.
+
+Session binding (:mod:`fjr_rt.protocol.session`): every message but the heartbeats
+is protected for one controller/emulator session once the pair is bound; its CRC is
+then seeded with both session nonces instead of the data ID alone.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from decimal import Decimal
 from plant_emulator import sensors
 from plant_emulator.sensors import SignalResolution
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 NODE_CONTROLLER = "CONTROLLER"
 NODE_EMULATOR = "EMULATOR"
@@ -53,6 +58,15 @@ HEARTBEAT_EMULATOR = "HEARTBEAT_EMULATOR"
 CRC_SIGNAL = "crc"
 COUNTER_SIGNAL = "counter"
 
+#: Width of CMD.cmd_seq and FB_DRIVE.cmd_seq_echo: sequence numbers run modulo SEQ_MOD;
+#: NO_SEQ (the top value) is the echo before any command was applied and the cmd_seq of the
+#: safe-stop commands.
+CMD_SEQ_BITS = 14
+SEQ_MOD = 1 << CMD_SEQ_BITS
+NO_SEQ = SEQ_MOD - 1
+#: Width of the heartbeats' peer_nonce_lo (low bits of the peer's session nonce).
+PEER_NONCE_LO_BITS = 12
+
 #: Data ID of a message = DATA_ID_BASE | CAN ID (unique because CAN IDs are).
 DATA_ID_BASE = 0xF000
 
@@ -68,6 +82,8 @@ EMCY_REASONS = {
     8: "envelope_exceeded",
     9: "deadline_overrun",
     10: "internal_error",
+    11: "drive_owned",
+    12: "session_lost",
 }
 NODE_STATES = {0: "boot", 1: "pre_operational", 2: "operational", 3: "fault", 4: "stopping"}
 RUN_MODES = {0: "unknown", 1: "lockstep", 2: "realtime"}
@@ -174,9 +190,12 @@ def messages() -> tuple[MessageDef, ...]:
                        comment="Node state."),
              SignalDef("mode", 16, 2, minimum=0, maximum=max(RUN_MODES), choices=RUN_MODES,
                        comment="Timing mode the node runs in."),
+             _flag("peer_valid", 18, "peer_nonce_lo names the session this node claims (controller) "
+                   "or is bound to (emulator)."),
              SignalDef("session_nonce", 20, 32,
-                       comment="Random per process start: a new value means the peer restarted."),
-             SignalDef("hb_seq", 52, 12, comment="Heartbeat sequence number (mod 4096).")),
+                       comment="Random per process start: this node's session nonce."),
+             SignalDef("peer_nonce_lo", 52, PEER_NONCE_LO_BITS,
+                       comment="Low 12 bits of the peer's session nonce (session binding).")),
             f"Heartbeat / boot-up of the {node.lower()} (first frame after start is state boot).",
             cycle_time_ms=100,
         )
@@ -213,7 +232,7 @@ def messages() -> tuple[MessageDef, ...]:
              _flag("enabled2", 47, "Drive 2 output stage enabled."),
              _flag("saturating2", 48, "Drive 2 voltage command saturated."),
              _flag("fault2", 49, "Drive 2 fault (voltage forced to 0, latched)."),
-             SignalDef("cmd_seq_echo", 50, 14,
+             SignalDef("cmd_seq_echo", 50, CMD_SEQ_BITS,
                        comment="cmd_seq of the last applied CMD (round trip, lock-step match).")),
             "Drive feedback (currents, status), every control period.",
             cycle_time_ms=1,
@@ -225,8 +244,8 @@ def messages() -> tuple[MessageDef, ...]:
              _quantized("u2", 28, V, "Motor 2 voltage command."),
              _flag("enable1", 44, "Enable drive 1 (0: output 0 V)."),
              _flag("enable2", 45, "Enable drive 2 (0: output 0 V)."),
-             SignalDef("cmd_seq", 46, 14,
-                       comment="Command sequence number (= cycle mod 2^14 in lock-step).")),
+             SignalDef("cmd_seq", 46, CMD_SEQ_BITS,
+                       comment=f"Command sequence number (= cycle mod 2^{CMD_SEQ_BITS} in lock-step).")),
             "Motor voltage commands, every control period.",
             cycle_time_ms=1,
         ),
@@ -239,6 +258,8 @@ def messages() -> tuple[MessageDef, ...]:
 REALTIME_SET = (CMD, FB_ENC1, FB_ENC2, FB_DRIVE)
 LOCKSTEP_SET = (SYNC, CMD, FB_ENC1, FB_ENC2, FB_DRIVE)
 HEARTBEAT_SET = (HEARTBEAT_CONTROLLER, HEARTBEAT_EMULATOR)
+#: Messages protected for the bound session (everything but the heartbeats, which bind).
+SESSION_SET = (SYNC, EMCY_CONTROLLER, EMCY_EMULATOR, FB_ENC1, FB_ENC2, FB_DRIVE, CMD)
 
 
 def _dec(x: float) -> str:
@@ -264,9 +285,26 @@ def _check(msgs: tuple[MessageDef, ...]) -> None:
         assert m.signals[0].name == CRC_SIGNAL and m.signals[1].name == COUNTER_SIGNAL
 
 
-def generate_dbc() -> str:
-    """Return the DBC text of the protocol (deterministic)."""
-    msgs = messages()
+def fd_messages() -> tuple[MessageDef, ...]:
+    """The authenticated (CAN FD, 16-byte) variant: each frame is the classic 8-byte PDU
+    followed by the SecOC trailer (:mod:`fjr_rt.protocol.secoc`)."""
+    out = []
+    for m in messages():
+        trailer = (
+            SignalDef("secoc_fv", 64, 24, comment="Low 24 bits of the sender's freshness value "
+                      "(the receiver rebuilds the full value)."),
+            SignalDef("secoc_mac", 88, 40, comment="Authenticator: keyed BLAKE2s-40 over the session "
+                      "nonces, frame ID, bytes 0..7 and the full freshness value."),
+        )
+        out.append(MessageDef(m.name, m.frame_id, m.sender, m.receivers, m.signals + trailer,
+                              m.comment, m.cycle_time_ms, 16, m.data_id))
+    return tuple(out)
+
+
+def generate_dbc(fd: bool = False) -> str:
+    """Return the DBC text of the protocol (deterministic); ``fd``: the authenticated
+    CAN FD variant (``fjr_rt/data/fjr_fd.dbc``)."""
+    msgs = fd_messages() if fd else messages()
     _check(msgs)
     nodes = (NODE_CONTROLLER, NODE_EMULATOR)
     out: list[str] = [
@@ -309,13 +347,17 @@ def generate_dbc() -> str:
         'BA_DEF_ BU_  "NodeID" INT 0 127;',
         'BA_DEF_ BO_  "DataID" INT 0 65535;',
         'BA_DEF_ BO_  "GenMsgCycleTime" INT 0 65535;',
+        *(['BA_DEF_ BO_  "VFrameFormat" ENUM  "StandardCAN","ExtendedCAN","reserved","reserved",'
+           '"reserved","reserved","reserved","reserved","reserved","reserved","reserved",'
+           '"reserved","reserved","reserved","StandardCAN_FD","ExtendedCAN_FD";'] if fd else []),
         'BA_DEF_DEF_  "BusType" "CAN";',
         'BA_DEF_DEF_  "DBName" "";',
         'BA_DEF_DEF_  "ProtocolVersion" 0;',
         'BA_DEF_DEF_  "NodeID" 0;',
         'BA_DEF_DEF_  "DataID" 0;',
         'BA_DEF_DEF_  "GenMsgCycleTime" 0;',
-        'BA_ "BusType" "CAN";',
+        *(['BA_DEF_DEF_  "VFrameFormat" "StandardCAN";'] if fd else []),
+        'BA_ "BusType" "CAN FD";' if fd else 'BA_ "BusType" "CAN";',
         'BA_ "DBName" "fjr";',
         f'BA_ "ProtocolVersion" {PROTOCOL_VERSION};',
     ]
@@ -324,6 +366,8 @@ def generate_dbc() -> str:
     for m in msgs:
         out.append(f'BA_ "DataID" BO_ {m.frame_id} {m.data_id};')
         out.append(f'BA_ "GenMsgCycleTime" BO_ {m.frame_id} {m.cycle_time_ms};')
+        if fd:
+            out.append(f'BA_ "VFrameFormat" BO_ {m.frame_id} 14;')
     for m in msgs:
         for s in m.signals:
             if s.choices:
@@ -333,8 +377,10 @@ def generate_dbc() -> str:
     return "\n".join(out)
 
 
-def main() -> None:
-    sys.stdout.write(generate_dbc())
+def main(argv: list[str] | None = None) -> None:
+    """``python -m fjr_rt.protocol.dbc_gen [--fd]``: print the DBC (``--fd``: the CAN FD variant)."""
+    args = sys.argv[1:] if argv is None else argv
+    sys.stdout.write(generate_dbc(fd="--fd" in args))
 
 
 if __name__ == "__main__":

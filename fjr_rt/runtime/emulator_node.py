@@ -1,4 +1,4 @@
-"""fjr-emulator's node: the plant of SYSTEM.md §1 with its drives and sensors, on the bus.
+"""fjr-emulator's node: the plant of docs/model.md §1 with its drives and sensors, on the bus.
 
 The plant is :func:`plant_emulator.dynamics.rk4_period` and the sensors are
 :func:`plant_emulator.sensors.measure`: the very functions of the offline simulation.
@@ -6,7 +6,14 @@ The plant is :func:`plant_emulator.dynamics.rk4_period` and the sensors are
 Drive: a command applies only while the drive is enabled. Without a valid command for
 ``watchdog_periods`` control periods the drive latches a fault and applies 0 V from its
 next step until an explicit re-enable: a command with enable = 0 followed by one with
-enable = 1. A controller with a new session nonce also latches the fault.
+enable = 1, both of the bound session.
+
+Session binding: the emulator binds to the first controller whose heartbeat claims the
+emulator's session nonce; from then on only frames protected for that session (CRC seeded
+with both nonces) are applied. Another controller's heartbeat is logged
+(``foreign_controller``) and changes nothing. Without any frame of the bound session for
+``session_timeout`` the session is released (drive latched if it was enabled) and a new
+controller may bind; it must re-enable the drive explicitly.
 
 Lock-step: SYNC(c) integrates [t_{c-1}, t_c] with CMD(seq c-1) and publishes x(t_c);
 SYNC(0) publishes x(t_0). Real-time: the plant is held at its initial state (and its
@@ -18,6 +25,7 @@ after its arrival (zero-order hold), and publishes feedback every control period
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
@@ -29,15 +37,12 @@ from plant_emulator.sensors import measure, quantization_table
 from ..config import Config
 from ..protocol import (
     CMD, EMCY_CONTROLLER, EMCY_EMULATOR, FB_DRIVE, FB_ENC1, FB_ENC2, HEARTBEAT_CONTROLLER,
-    HEARTBEAT_EMULATOR, SYNC,
+    HEARTBEAT_EMULATOR, NO_SEQ, SEQ_MOD, SYNC,
 )
 from .node import EXIT_FAULT, EXIT_OK, BusDown, BusNode, PeerTracker
 from .options import RuntimeOptions
 from .recorder import RunRecorder
 from .timing import Deadlines, now
-
-SEQ_MOD = 1 << 14
-NO_SEQ = SEQ_MOD - 1
 
 TRACE_COLUMNS = ("step", "t", "wall") + STATE_NAMES + ("u1", "u2", "enabled", "latched", "cmd_seq")
 
@@ -79,6 +84,7 @@ class EmulatorNode(BusNode):
         self.steps_done = 0
         self.t_sim = 0.0
         self.started = False
+        self.announce = True  # say on the console when a controller joins
         self._theta = np.zeros(2)
         self._theta_m = np.zeros(2)
         self._ia = np.zeros(2)
@@ -87,7 +93,9 @@ class EmulatorNode(BusNode):
         self._i_cmd = (c["u1"], c["u2"], c["enable1"], c["enable2"], c["cmd_seq"])
         self._i_sync = ix[SYNC]["cycle"]
         h = ix[HEARTBEAT_CONTROLLER]
-        self._i_hb = (h["session_nonce"], h["state"], h["mode"])
+        self._i_hb = (h["session_nonce"], h["state"], h["mode"], h["peer_valid"], h["peer_nonce_lo"])
+        self._hb_ctl_id = self.proto.frame_id(HEARTBEAT_CONTROLLER)
+        self._hb_ctl_decode = self.proto.codecs[HEARTBEAT_CONTROLLER].decode
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -130,20 +138,62 @@ class EmulatorNode(BusNode):
         else:
             self.enabled = True
 
+    def _on_heartbeat(self, values: tuple, t: float) -> None:
+        i_nonce, i_state, i_mode, i_valid, i_peer = self._i_hb
+        nonce = values[i_nonce]
+        claims_me = bool(values[i_valid]) and values[i_peer] == self.nonce & 0xFFF
+        if self.session is None:
+            if claims_me:
+                self.peer = PeerTracker()
+                self.peer.update(nonce, values[i_state], values[i_mode], t)
+                self.disable_seen = False  # a re-enable must come wholly from this session
+                self.rx.reset()
+                if self.announce:
+                    print(f"fjr-emulator: controller {nonce:08x} joined (session bound)",
+                          file=sys.stderr, flush=True)
+                self.bind_session(nonce, self.nonce)
+                self.hb_peer = nonce
+                self.heartbeat(now(), force=True)  # confirm at once
+            return
+        if nonce == self.session[0]:
+            self.peer.update(nonce, values[i_state], values[i_mode], t)
+        else:
+            self.note_foreign("foreign_controller", nonce, claims_this_drive=claims_me,
+                              why="another controller owns this drive" if claims_me
+                              else "another controller on the bus")
+
+    def on_out_of_sequence(self, msg) -> None:
+        """A second controller's heartbeats interleave with the bound one's on the same ID, so
+        the counter check rejects many of them: still note who sent them (logged only)."""
+        if msg.arbitration_id != self._hb_ctl_id or self.session is None:
+            return
+        err, _counter, values = self._hb_ctl_decode(bytes(msg.data[:8]))
+        if not err and values[self._i_hb[0]] != self.session[0]:
+            self._on_heartbeat(values, now())
+
+    def check_session(self, t: float) -> None:
+        """Release a bound session silent for ``session_timeout`` (its controller is gone)."""
+        if self.session is not None and t - self.peer.last_seen > self.opts.session_timeout:
+            if self.enabled and not self.latched:
+                self.latch("session_lost")
+            self.enabled = False
+            self.disable_seen = False
+            self.release_session(f"no frame of the bound session for {self.opts.session_timeout} s")
+            self.hb_peer = None
+            self.heartbeat(t, force=True)
+
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
         if name is None:
             return
+        if self.session is not None and name != HEARTBEAT_CONTROLLER:
+            self.peer.last_seen = t  # any frame of the bound session proves it alive
         if name == CMD:
             self._on_command(values, t)
         elif name == SYNC:
             if self.mode == "lockstep":
                 self.lockstep_step(values[self._i_sync])
         elif name == HEARTBEAT_CONTROLLER:
-            i_nonce, i_state, i_mode = self._i_hb
-            if self.peer.update(values[i_nonce], values[i_state], values[i_mode], t):
-                self.rec.event("peer_restarted", nonce=f"{values[i_nonce]:08x}")
-                self.latch("peer_restarted", values[i_nonce])
-                self.rx.reset()  # the new peer's counters start afresh
+            self._on_heartbeat(values, t)
         elif name == EMCY_CONTROLLER:
             self.rec.event("peer_emergency", values=list(values))
 
@@ -164,6 +214,7 @@ class EmulatorNode(BusNode):
             self.latch("envelope_exceeded")
             self.set_state("fault", reason="envelope_exceeded")
             self.fault_reason = "envelope_exceeded"
+            self.fault_why = f"plant state outside plant.envelope at t = {t0 + h:.4g} s"
             return False
         return True
 
@@ -218,6 +269,7 @@ class EmulatorNode(BusNode):
             t = now()
             if end is not None and t > end:
                 break
+            self.check_session(t)
             self.heartbeat(t)
             name, values, ta = self.poll(0.05)
             if name is not None:
@@ -240,11 +292,14 @@ class EmulatorNode(BusNode):
             t = now()
             if end is not None and t > end:
                 return
+            self.check_session(t)
             self.heartbeat(t)
             self.publish()
             self.rec.maybe_flush()
             self.pump(grid.deadline)
             grid.advance(now())
+        if self.stop_requested:  # stopped before any controller started the plant
+            return
         self.set_state("operational")
         self.rec.event("run_started", t_wall=time.time())
         t_start = now()
@@ -252,21 +307,16 @@ class EmulatorNode(BusNode):
         step = 0
         while not self.stop_requested and self.state != "fault":
             self.pump(grid.deadline)
+            if self.stop_requested:
+                break
             t_wake = now()
             if end is not None and t_wake > end:
                 break
             late = t_wake - grid.deadline
             t0 = now()
-            if not self.latched and t_wake - self.cmd_time >= watchdog:
-                self.latch("command_timeout", step)
-            self._choose_voltage()
-            ok = self.integrate(self.t_sim, h, substeps)
-            step += 1
-            self.t_sim = step * h
+            step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True)
             if step % per_period == 0:
-                self.record(step // per_period, self.t_sim)
-                if ok:
-                    self.publish()
+                self.check_session(t_wake)
             self.heartbeat(t_wake)
             self.stats.add(late, now() - t0)
             self.rec.maybe_flush()
@@ -277,15 +327,27 @@ class EmulatorNode(BusNode):
                 for _ in range(skipped):
                     # the watchdog holds for the missed steps too, at their nominal wall time
                     # (else a stall right after a command would keep applying it)
-                    if not self.latched and t_start + step * h - self.cmd_time >= watchdog:
-                        self.latch("command_timeout", step)
-                    self._choose_voltage()
-                    if not self.integrate(self.t_sim, h, substeps):
+                    step, ok = self._realtime_step(step, h, substeps, per_period, t_start + step * h,
+                                                   watchdog, publish=False)
+                    if not ok:
                         break
-                    step += 1
-                    self.t_sim = step * h
-                    if step % per_period == 0:
-                        self.record(step // per_period, self.t_sim)
+
+    def _realtime_step(self, step: int, h: float, substeps: int, per_period: int, t_wall: float,
+                       watchdog: float, publish: bool) -> tuple[int, bool]:
+        """One real-time plant step of h s: the command watchdog at wall time ``t_wall``, the
+        voltage, the integration; at each control period a trace row (and the feedback, if
+        ``publish`` and the plant is inside its envelope). Returns (steps done, inside envelope)."""
+        if not self.latched and t_wall - self.cmd_time >= watchdog:
+            self.latch("command_timeout", step)
+        self._choose_voltage()
+        ok = self.integrate(self.t_sim, h, substeps)
+        step += 1
+        self.t_sim = step * h
+        if step % per_period == 0:
+            self.record(step // per_period, self.t_sim)
+            if ok and publish:
+                self.publish()
+        return step, ok
 
     # -- run -----------------------------------------------------------------------
     def run(self) -> int:
@@ -300,6 +362,7 @@ class EmulatorNode(BusNode):
                 self._run_realtime()
         except BusDown as exc:
             self.fault_reason = "bus_error"
+            self.fault_why = str(exc)
             self.set_state("fault", reason="bus_error", why=str(exc))
             self.u_applied[:] = 0.0
         return self.finish()
@@ -309,6 +372,7 @@ class EmulatorNode(BusNode):
         if self.state != "fault":
             self.set_state("stopping", signal=self.stop_requested)
             self.heartbeat(now(), force=True)
+            self.set_state("stopped")  # the last state on the bus was stopping; the run is over
         summary = self.base_summary()
         summary.update({"steps": self.steps_done, "t_sim": self.t_sim, "commands": self.commands,
                         "latches": self.latches, "latched": self.latched,

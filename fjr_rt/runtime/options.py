@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config import Config, ConfigError, build
+from ..config import Config, build, choices, fail, limits
 
 
 @dataclass(frozen=True)
@@ -18,26 +18,36 @@ class RuntimeOptions:
     lockstep_timeout: float = 0.5  # s to wait for the lock-step reply before FAULT
     watchdog_periods: int = 3  # control periods without fresh valid data before the safe state
     heartbeat_period: float = 0.1  # s
+    session_timeout: float = 1.0  # s without a frame of the bound session before the emulator releases it
     max_delta_counter: int = 2  # E2E: largest accepted counter gap (frames lost in between)
     emulator_step: float = 0.0  # s, real-time emulator step (0 = the control period)
     on_drive_fault: str = "fault"  # controller policy on a drive fault: fault | reenable
     rt_priority: int = 50  # SCHED_FIFO priority asked for in real-time mode
     lock_memory: bool = True  # mlockall in real-time mode
+    auth_key_file: str = ""  # shared key (hex or raw, mode 0600): authenticate every frame (CAN FD); "" = off
+
+
+limits(RuntimeOptions, bitrate="[1e3, 1e7]", startup_timeout="(0, 3600]", lockstep_timeout="(0, 60]",
+       watchdog_periods="[1, 1e5]", heartbeat_period="[1e-3, 10]", max_delta_counter="[1, 14]",
+       emulator_step="[0, 1]", rt_priority="[1, 99]", session_timeout="(0, 3600]")
+choices(RuntimeOptions, on_drive_fault=("fault", "reenable"))
+
+#: most real-time emulator steps per control period (bus.emulator_step = controller.ts / N)
+MAX_EMULATOR_STEPS_PER_PERIOD = 1000
 
 
 def runtime_options(cfg: Config) -> RuntimeOptions:
+    """The validated ``bus:`` section of ``cfg`` (ranges: configs/default.yaml)."""
     opts = build(RuntimeOptions, cfg.extra.get("bus", {}), "bus")
-    for name in ("startup_timeout", "lockstep_timeout", "heartbeat_period"):
-        if getattr(opts, name) <= 0:
-            raise ConfigError(f"bus.{name}: must be > 0, got {getattr(opts, name)}")
-    if opts.watchdog_periods < 1:
-        raise ConfigError(f"bus.watchdog_periods: must be >= 1, got {opts.watchdog_periods}")
-    if not 1 <= opts.max_delta_counter <= 14:
-        raise ConfigError(f"bus.max_delta_counter: must be in 1..14, got {opts.max_delta_counter}")
-    if opts.emulator_step < 0:
-        raise ConfigError(f"bus.emulator_step: must be >= 0, got {opts.emulator_step}")
-    if opts.on_drive_fault not in ("fault", "reenable"):
-        raise ConfigError(f"bus.on_drive_fault: must be fault or reenable, got {opts.on_drive_fault!r}")
-    if opts.bitrate <= 0:
-        raise ConfigError(f"bus.bitrate: must be > 0, got {opts.bitrate}")
+    ts = cfg.controller.ts
+    if opts.emulator_step and ts / opts.emulator_step > MAX_EMULATOR_STEPS_PER_PERIOD:
+        fail("bus.emulator_step", f"must be 0 or >= controller.ts / {MAX_EMULATOR_STEPS_PER_PERIOD} "
+             f"({ts / MAX_EMULATOR_STEPS_PER_PERIOD:g} s), got {opts.emulator_step}")
+    if opts.auth_key_file:
+        from ..protocol.secoc import AuthKeyError, load_key
+
+        try:
+            load_key(opts.auth_key_file)  # checked before any work starts; the key is not kept
+        except AuthKeyError as exc:
+            fail("bus.auth_key_file", str(exc))
     return opts
