@@ -11,7 +11,13 @@ Prints, in one run:
   * the first call in a fresh process: with a cold numba cache (NUMBA_CACHE_DIR = a new empty
     directory: compilation) and again with that cache warm (cache load);
   * cost_of_gains throughput for 20 candidates: the parallel (prange) batch kernel on all
-    threads vs the same kernel on one thread.
+    threads vs the same kernel on one thread;
+  * the SIMD batch kernel (fjr_rt.sim.batch_kernel) against the scalar kernel, both on ONE
+    thread (per core), over ``--candidates`` gains, for each lane width of ``--lanes``: sims/s
+    and the ratio (target >= 4x), the costs compared bit for bit;
+  * the floor: measured ns per derivative evaluation (scalar, and per lane in a loop over
+    16 lanes), the 2 x substeps x 4 evaluations per control period, and how close the batch
+    kernel's ns per simulated period and lane gets to that plant-only floor.
 """
 from __future__ import annotations
 
@@ -56,12 +62,87 @@ def first_call(cache_dir: str) -> tuple[float, float, float]:
     return a, b, c
 
 
+def batch_vs_scalar(cfg, args) -> None:
+    """SIMD batch kernel vs scalar kernel on one thread, and the derivative-evaluation floor."""
+    import numba
+
+    from fjr_rt.sim import cost_of_gains, cost_of_gains_scalar, kernel_args
+    from plant_emulator.dynamics import derivatives_lane
+
+    n = args.candidates
+    rng = np.random.default_rng(0)
+    gains = np.column_stack([rng.uniform(10, 400, n), rng.uniform(1, 250, n), rng.uniform(1, 19, n)])
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        cost_of_gains_scalar(cfg, gains[:1])
+        widths = [int(w) for w in args.lanes.split(",")]
+        cost_of_gains(cfg, gains[:1], lanes=widths[0])  # compile or load
+        reps = max(1, args.repeat // 5)
+        t_sc = best_of(lambda: cost_of_gains_scalar(cfg, gains), reps)
+        ref = cost_of_gains_scalar(cfg, gains)
+        print(f"per core  (1 thread, {n} candidates, load average {os.getloadavg()[0]:.2f}): "
+              f"scalar kernel {n / t_sc:7.1f} sims/s")
+        best_rate = 0.0
+        cpu = time.process_time  # this process's CPU time: robust to other processes' load
+        for w in widths:
+            t_b = best_of(lambda: cost_of_gains(cfg, gains, lanes=w), reps)
+            c_b = best_of(lambda: cost_of_gains(cfg, gains, lanes=w), reps, cpu)
+            same = np.array_equal(cost_of_gains(cfg, gains, lanes=w), ref)
+            t_sc2 = best_of(lambda: cost_of_gains_scalar(cfg, gains), reps)  # baseline again, same load
+            c_sc = best_of(lambda: cost_of_gains_scalar(cfg, gains), reps, cpu)
+            ratio = (n / t_b) / (n / min(t_sc, t_sc2))
+            best_rate = max(best_rate, n / c_b)
+            print(f"per core  batch kernel, {w:2d} lanes {n / t_b:7.1f} sims/s = {ratio:5.2f} x scalar "
+                  f"(wall); CPU time: {n / c_b:7.1f} vs {n / c_sc:7.1f} sims/s per CPU second = "
+                  f"{c_sc / c_b:5.2f} x (target >= 4x); costs bit-identical to scalar: {same}; "
+                  f"load average {os.getloadavg()[0]:.2f}")
+    finally:
+        numba.set_num_threads(threads)
+
+    # floor: ns per derivative evaluation, scalar and per lane over 16 lanes
+    x0, p, *_rest = kernel_args(cfg)
+    ts, substeps = cfg.controller.ts, cfg.simulation.substeps
+    evals = 200_000
+
+    @numba.njit(cache=False, error_model="numpy")
+    def lane_evals(x, u, pp, dx, reps, lanes):
+        for r in range(reps):
+            for lane in range(lanes):
+                derivatives_lane(1e-3 * r, x, u, pp, dx, lane)
+                x[0, lane] += 1e-9 * dx[2, lane]
+
+    for lanes in (1, 16):
+        x = np.tile(x0[:, None], (1, lanes)) + 0.1
+        u = np.full((2, lanes), 3.0)
+        pp = np.tile(p[:, None], (1, lanes))
+        dx = np.empty_like(x)
+        lane_evals(x, u, pp, dx, 10, lanes)
+        reps = evals // lanes
+        t = best_of(lambda: lane_evals(x, u, pp, dx, reps, lanes), 3)
+        ns = t / (reps * lanes) * 1e9
+        print(f"floor     derivative evaluation: {ns:6.1f} ns per lane ({lanes} lane(s)); "
+              f"{4 * substeps} per control period -> plant-only floor {4 * substeps * ns:6.0f} ns "
+              f"per period and lane")
+    steps = int(round(cfg.simulation.duration / ts))
+    if best_rate > 0:
+        print(f"batch     best {1e9 / best_rate / steps:6.0f} ns (CPU) per simulated period and lane "
+              f"(~{OPS_PER_PERIOD} float ops per period counted in docs/performance.md)")
+
+
+#: float operations per control period, counted in docs/performance.md (2 substeps)
+OPS_PER_PERIOD = 1500
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=10, help="kernel timings, best of N")
     ap.add_argument("--ref-duration", type=float, default=0.5, help="reference horizon, s")
     ap.add_argument("--ref-method", default="LSODA", choices=("LSODA", "Radau"))
     ap.add_argument("--no-cold", action="store_true", help="skip the fresh-process timings")
+    ap.add_argument("--candidates", type=int, default=48, help="batch vs scalar: candidates")
+    ap.add_argument("--lanes", default="4,8,16", help="batch vs scalar: lane widths (comma list)")
+    ap.add_argument("--no-ref", action="store_true", help="skip the scipy reference timing")
     args = ap.parse_args(argv)
 
     import numba
@@ -93,13 +174,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"kernel    bare, no trace (tuner)    {t_kernel * 1e3:8.1f} ms per 20 s run (best of {args.repeat}), "
           f"CPU {cpu_kernel * 1e3:.1f} ms")
 
-    ref_cfg = with_duration(cfg, args.ref_duration)
-    ref = reference_closed_loop(ref_cfg, method=args.ref_method, rtol=1e-9, atol=1e-12)
-    t_ref = ref.seconds / args.ref_duration * duration
-    print(f"reference solve_ivp {args.ref_method} rtol 1e-9 per period: {ref.seconds:.2f} s for "
-          f"{args.ref_duration:g} s simulated -> {t_ref:8.1f} s per 20 s run (extrapolated)")
-    print(f"ratio     reference / kernel        {t_ref / t_sim:8.0f} x (simulate), "
-          f"{t_ref / t_kernel:.0f} x (bare)")
+    if not args.no_ref:
+        ref_cfg = with_duration(cfg, args.ref_duration)
+        ref = reference_closed_loop(ref_cfg, method=args.ref_method, rtol=1e-9, atol=1e-12)
+        t_ref = ref.seconds / args.ref_duration * duration
+        print(f"reference solve_ivp {args.ref_method} rtol 1e-9 per period: {ref.seconds:.2f} s for "
+              f"{args.ref_duration:g} s simulated -> {t_ref:8.1f} s per 20 s run (extrapolated)")
+        print(f"ratio     reference / kernel        {t_ref / t_sim:8.0f} x (simulate), "
+              f"{t_ref / t_kernel:.0f} x (bare)")
+
+    batch_vs_scalar(cfg, args)
 
     gains = np.column_stack([np.linspace(10, 400, 20), np.linspace(1, 250, 20), np.linspace(1, 19, 20)])
     cost_of_gains(cfg, gains[:2])  # warm-up of the batch kernel
