@@ -19,14 +19,15 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import yaml
 
 from .batch import (
     COSTS, M_CF, M_DIVERGED, M_MAX_E1, M_MAX_E2, M_MEAN_DU, M_MEAN_U2, M_SAT, MC_PARAMETERS, PARAMETERS,
-    cost_from_metrics, cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
+    cost_of_params, draw_factors, effort_cost, factor_columns, montecarlo,
     params_of, sequential_metrics, weights_from, with_params,
 )
 from .config import (
@@ -35,7 +36,7 @@ from .config import (
 )
 from .kinds import KIND_NAMES, reported_parameters
 
-from .robust import RobustObjective, RobustSettings, parse_robust
+from .robust import RobustObjective, RobustSettings
 
 #: tuning costs of fjr-compare: batch's cf / effort, and the robust ensemble cost (fjr_rt.robust)
 COMPARE_COSTS = COSTS + ("robust",)
@@ -222,6 +223,7 @@ def tune_controller(spec: ControllerSpec, cost: str, settings: CompareSettings,
     bounds = [spec.bounds[n] for n in names]
     weights = settings.weights
 
+    fun: Callable[[Any], Any]
     if cost == "robust":  # seeded ensembles: call c of this run uses ensemble c of the PSO seed
         fun = RobustObjective(cfg, names, settings.robust, seed=settings.seed)
     else:
@@ -288,8 +290,12 @@ def write_gains(outcome: TuneOutcome, settings: CompareSettings, path: Path | No
         f"saturated {100 * m['saturation']:.1f} %, mean|du| {m['mean_du']:.3g} V/period.\n"
         f"# Use: fjr-sim --case 2 --gains {path.relative_to(REPO) if path.is_relative_to(REPO) else path}\n"
     )
-    body = yaml.safe_dump(gains_overlay(outcome.kind, outcome.params), sort_keys=False,
-                          default_flow_style=False)
+    overlay = gains_overlay(outcome.kind, outcome.params)
+    spec = settings.controllers.get(outcome.controller)
+    if spec is not None and spec.base is not None:  # a complete overlay: the base's fixed settings too
+        base = {k: v for k, v in read_yaml(spec.base).items() if k in ("controller", "simulation")}
+        overlay = deep_merge(base, overlay)
+    body = yaml.safe_dump(overlay, sort_keys=False, default_flow_style=False)
     path.write_text(header + body)
     return path
 
@@ -365,7 +371,7 @@ def run_comparison(entries: Sequence[Entry], settings: CompareSettings, out: Pat
                 "cf_ratio": row["cf"] / nominal["cf"] if nominal["cf"] > 0 else math.inf,
                 "max_error_increase": max(row["max_abs_error"]) - max(nominal["max_abs_error"]),
             }
-    result = {
+    result: dict[str, Any] = {
         "weights": {"w_u2": settings.weights[0], "w_du": settings.weights[1]},
         "case1_gains": settings.case1_gains,
         "duration": duration,
@@ -498,7 +504,7 @@ def run_montecarlo(entries: Sequence[Entry], settings: CompareSettings, out: Pat
         cf = res.cf[ok]
         me = res.max_error[ok]
         samples[entry.label] = (cf, me)
-        stats = {
+        stats: dict[str, Any] = {
             "entry": entry.label, "gains_file": _rel(entry.gains), "kind": cfg.controller.kind,
             "draws": int(draws), "unstable": int(res.diverged.sum()),
             "unstable_fraction": float(res.diverged.mean()),

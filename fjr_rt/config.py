@@ -17,7 +17,8 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 import yaml
 
@@ -227,6 +228,32 @@ def _expanded_size(root: yaml.Node) -> int:
     return size(root)
 
 
+_QUOTED_OR_COMMENT = re.compile(r"'[^'\n]*'|\"(?:\\.|[^\"\\\n])*\"|(?:^|(?<=\s))#[^\n]*", re.M)
+_BRACKET = re.compile(r"[\[\]{}\n]")
+
+
+def _flow_too_deep(text: str) -> int:
+    """Line of the first flow bracket ([ or {) nested deeper than MAX_YAML_DEPTH, else 0.
+
+    A cheap pre-scan (quoted strings and comments blanked): PyYAML's pure-Python scanner
+    reads a whole flow collection before the composer's depth limit can act, which takes
+    seconds for a file of thousands of brackets."""
+    if text.count("[") + text.count("{") <= MAX_YAML_DEPTH:
+        return 0
+    depth, line = 0, 1
+    for m in _BRACKET.finditer(_QUOTED_OR_COMMENT.sub(lambda q: "\n" * q.group().count("\n"), text)):
+        ch = m.group()
+        if ch == "\n":
+            line += 1
+        elif ch in "[{":
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                return line
+        else:
+            depth = max(depth - 1, 0)
+    return 0
+
+
 def read_yaml(path: str | Path) -> dict:
     """Read one YAML mapping strictly; every problem is a one-line ConfigError naming the file.
 
@@ -245,6 +272,9 @@ def read_yaml(path: str | Path) -> dict:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); is it a YAML file?") from None
+    depth_line = _flow_too_deep(text)
+    if depth_line:
+        raise ConfigError(f"{path}: nested deeper than {MAX_YAML_DEPTH} levels at line {depth_line}")
     try:
         root = yaml.compose(text, Loader=_BoundedLoader)  # noqa: S506 (safe: compose only)
         if root is not None:
@@ -271,7 +301,7 @@ def read_yaml(path: str | Path) -> dict:
 
 
 # ---- building dataclasses from mappings ------------------------------------------------
-def _check_plant(cfg: "Config") -> None:
+def _check_plant(cfg: Config) -> None:
     """Checks across fields of the run configuration (after the per-field ranges)."""
     plant = cfg.plant
     for name in plant.scale:
@@ -302,7 +332,7 @@ def deep_merge(base: dict, overlay: Mapping) -> dict:
 RENAMED_KEYS = {"simulation": {"reference": "trajectory"}}
 
 
-def _renamed(data: Mapping[str, Any]) -> Mapping[str, Any]:
+def _renamed(data: Mapping[str, Any]) -> dict[str, Any]:
     """``data`` with old key names (:data:`RENAMED_KEYS`) replaced by the new ones."""
     out = dict(data)
     for section, renames in RENAMED_KEYS.items():

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from plant_emulator.numba_cache import cached_njit
 
 from .fuzzy import N_RULES, firing_strengths_lane

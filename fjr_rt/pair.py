@@ -27,7 +27,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Iterable, Mapping, Sequence
+from typing import IO, Any
+from collections.abc import Iterable, Mapping, Sequence
 
 from .runtime.busio import vcan_available
 from .runtime.recorder import read_events, read_trace
@@ -333,7 +334,7 @@ class Pair:
         for p in self.procs.values():
             p.kill()
 
-    def __enter__(self) -> "Pair":
+    def __enter__(self) -> Pair:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -32,6 +32,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,7 +87,7 @@ class Side:
     data: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @classmethod
-    def load(cls, d: Path) -> "Side":
+    def load(cls, d: Path) -> Side:
         s = cls(d, read_json(d / "summary.json"), read_events(d / "events.jsonl"))
         if (d / "trace.csv").exists():
             s.cols, s.data = read_trace(d / "trace.csv")
@@ -135,7 +136,7 @@ def injected(*sides: Side) -> tuple[str, dict]:
                 if k in ("frames", "injected") or not v:
                     continue
                 total[f"{d}.{k}"] = total.get(f"{d}.{k}", 0) + v
-                who = {"controller": "ctl", "emulator": "emu"}.get(s.summary.get("role"), "?")
+                who = {"controller": "ctl", "emulator": "emu"}.get(str(s.summary.get("role")), "?")
                 parts.append(f"{who} {d} {k} {v}/{f[d]['frames']}")
     return ("; ".join(parts) or "0"), total
 
@@ -404,7 +405,8 @@ class Suite:
             row.verdict = (f"ctl {ctl.summary.get('state')} ({ctl.summary.get('fault_reason')}), "
                            f"{1e3 * (fault['t'] - onset):.0f} ms after the kill; " if fault else
                            f"ctl {ctl.summary.get('state')} (no fault); ")
-            row.verdict += (f"restarted emulator up {'%.1f s after the kill' % (e2_start - onset) if e2_start else 'never (run ended first)'}; "
+            up_text = f"{e2_start - onset:.1f} s after the kill" if e2_start else "never (run ended first)"
+            row.verdict += (f"restarted emulator up {up_text}; "
                             f"{after} control cycles ran on its feedback before the fault; "
                             f"it applied non-zero volts in {volts} periods; "
                             f"{'NEVER resumed silently' if fault and after == 0 and volts == 0 else 'CHECK'}")
@@ -440,6 +442,272 @@ class Suite:
     def soak(self, seconds: float, watchdog: int = 1000) -> dict:
         return run_soak(self.out / "soak", seconds, watchdog)
 
+    # -- a hostile bus (issue 12): a third node on the group ----------------------------
+    def _hostile_pair(self, name: str, third=None, duration: float | None = None, ctl_bus=None, emu_bus=None,
+                      background: list[str] | None = None, keep_third: bool = False) -> tuple[Pair, dict, dict]:
+        """Pair with ``third(pair)`` run once both are operational (returns its figures), or
+        with ``background`` (fjr_rt.hostile arguments) running from before the emulator starts
+        until the controller has ended: the whole run under it."""
+        dur = duration or self.dur
+        p = make_pair(self.out / name, duration=dur, ctl_bus=ctl_bus or TOLERANT, emu_bus=emu_bus or TOLERANT)
+        bg = None
+        if background:
+            bg = subprocess.Popen([sys.executable, "-m", "fjr_rt.hostile", *background, "--channel", p.bus.channel,
+                                   "--port", str(p.bus.port), "--duration", "600"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+            time.sleep(1.0)  # flooding before the pair starts
+        _emu, ctl = p.start_both()
+        fig: dict = {}
+        third_fig: dict = {}
+        if third is not None and ctl.wait_event("state", 120, new="operational"):
+            third_fig = fig = third(p) or {}
+        try:
+            ctl.wait(time_limit(dur))
+        except subprocess.TimeoutExpired:
+            pass
+        if bg is not None:
+            bg.send_signal(signal.SIGTERM)
+            try:
+                out, _err = bg.communicate(timeout=30)
+                fig = json.loads(out)
+            except (subprocess.TimeoutExpired, ValueError):
+                bg.kill()
+                bg.communicate()
+        st = p.finish(time_limit(dur))
+        p.cleanup()
+        if keep_third and background:
+            fig["third"] = third_fig
+        return p, st, fig
+
+    def _hostile(self, p: Pair, *args: str, timeout: float = 700) -> dict:
+        out = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", *args, "--channel", p.bus.channel,
+                              "--port", str(p.bus.port)], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+        try:
+            return json.loads(out.stdout)
+        except ValueError:
+            return {"error": out.stderr[-500:]}
+
+    def _iface(self, side: Side) -> str:
+        i = side.summary.get("interface") or {}
+        reasons = ", ".join(f"{k} {v}" for k, v in sorted(i.get("rejected_by_reason", {}).items()))
+        parts = [f"rejected {i.get('rejected', 0)}" + (f" ({reasons})" if i.get("rejected") else ""),
+                 f"foreign {i.get('foreign', 0)}"]
+        return ", ".join(parts)
+
+    def _p99(self, side: Side) -> float | None:
+        pe = (side.summary.get("timing") or {}).get("period_error") or {}
+        return pe.get("p99_us")
+
+    def hostile_bus(self) -> None:
+        ref_p, ref_st, _ = self._hostile_pair("hostile-clean")
+        ref, _, _ = standard_row("hostile-clean", "none (reference for the rows below)", "watchdog 50 periods",
+                                 ref_p.out, self.clean.get("tolerant"), ref_st)
+        ref_ctl = Side.load(ref_p.out / "controller")
+        p99_ref = self._p99(ref_ctl)
+        ref.verdict = f"controller p99 period error {p99_ref:.0f} us" if p99_ref else "no timing"
+        self.add(ref)
+
+        # malformed datagrams, by multicast and by unicast to the port
+        def malformed(p: Pair) -> dict:
+            time.sleep(0.5)
+            m = self._hostile(p, "malformed", "--repeat", "20", "--gap", "0.002")
+            port = p.bus.port
+            u = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "malformed", "--channel", "127.0.0.1",
+                                "--port", str(port), "--repeat", "5"], capture_output=True, text=True,
+                               timeout=120, cwd=REPO)
+            return {"multicast": m, "unicast": json.loads(u.stdout) if u.stdout else {}}
+
+        p, st, fig = self._hostile_pair("hostile-malformed", malformed)
+        row, ctl, emu = standard_row("hostile-malformed", "malformed datagrams (not msgpack, truncated, not a map, "
+                                     "ID 0x800, DLC 8 with 3 bytes, unknown key, empty)",
+                                     f"{fig.get('multicast', {}).get('total', 0)} multicast + "
+                                     f"{fig.get('unicast', {}).get('total', 0)} unicast to the port",
+                                     p.out, self.clean.get("tolerant"), st)
+        row.injected = f"{fig.get('multicast', {}).get('total', 0)} + {fig.get('unicast', {}).get('total', 0)} datagrams"
+        row.rejected = f"ctl {self._iface(ctl)}; emu {self._iface(emu)}"
+        ok = all(s.summary.get("state") in ("stopping", "stopped") for s in (ctl, emu))
+        row.verdict = (f"both ran on ({'no fault' if ok else 'CHECK'}); exits {st}; logged as rx_rejected events "
+                       f"(the first 20 per reason in full, then at 10^k): ctl {ctl.count('rx_rejected')}, "
+                       f"emu {emu.count('rx_rejected')}")
+        row.figures["hostile"] = fig
+        self.add(row)
+
+        # foreign-ID floods: 11-bit foreign IDs at 10 000/s and as fast as one sender goes
+        for label, kind, rate in (("10k", "std-foreign", 10_000), ("max", "std-foreign", 0)):
+            name = f"hostile-flood-foreign-{label}"
+            p, st, fig = self._hostile_pair(name, background=["flood", "--ids", kind, "--rate", str(rate)])
+            row, ctl, emu = standard_row(name, "flood of foreign 11-bit IDs (none of the protocol's)",
+                                         f"{'as fast as one sender goes' if not rate else f'{rate} frames/s'}: "
+                                         f"{fig.get('rate_achieved', '?')} frames/s sent",
+                                         p.out, self.clean.get("tolerant"), st)
+            row.injected = f"{fig.get('sent', 0)} frames in {fig.get('duration_s', 0)} s"
+            row.rejected = f"ctl {self._iface(ctl)}; emu {self._iface(emu)}"
+            p99 = self._p99(ctl)
+            ratio = p99 / p99_ref if p99 and p99_ref else math.nan
+            row.verdict = (f"ctl p99 period error {p99 or math.nan:.0f} us = {ratio:.2f} x the reference "
+                           f"({p99_ref or math.nan:.0f} us); {ctl.summary.get('state')}")
+            row.figures.update({"flood": fig, "p99_us": p99, "p99_ref_us": p99_ref, "p99_ratio": ratio})
+            self.add(row)
+
+        # 30 s flood of random 29-bit IDs, as fast as it goes: memory and summary size vs unflooded
+        self.flood_memory(30.0)
+
+        # own-ID floods (the protocol's IDs, random data: bad CRC): where it fails safe
+        for rate in (1_000, 10_000, 0):
+            name = f"hostile-flood-own-{rate or 'max'}"
+            p, st, fig = self._hostile_pair(name, background=["flood", "--ids", "own-crc", "--rate", str(rate)])
+            row, ctl, emu = standard_row(name, "flood of the protocol's own IDs with random data (bad CRC)",
+                                         f"{'as fast as one sender goes' if not rate else f'{rate} frames/s'}: "
+                                         f"{fig.get('rate_achieved', '?')} frames/s sent, watchdog 50",
+                                         p.out, self.clean.get("tolerant"), st)
+            row.injected = f"{fig.get('sent', 0)} frames"
+            stop = (ctl.first("stop") or {}).get("t", math.inf)  # the emulator latches after the controller stops
+            safe = ctl.summary.get("state") == "fault" or any(
+                e.get("event") == "drive_latched" and e["t"] < stop for e in emu.events)
+            p99 = self._p99(ctl)
+            row.verdict = ((f"FAILED SAFE (ctl {ctl.summary.get('fault_reason')}, emu latches "
+                            f"{emu.count('drive_latched')})" if safe else "completed")
+                           + f"; ctl p99 period error {p99 or math.nan:.0f} us vs {p99_ref or math.nan:.0f} us; "
+                           f"stale ctl {stale_ctl(ctl)}")
+            row.figures.update({"flood": fig, "p99_us": p99, "failed_safe": bool(safe)})
+            self.add(row)
+
+        self.foreign_sender()
+
+        self.sighup()
+        self.fjr_hil_stopped()
+
+    def foreign_sender(self) -> None:
+        """CRC-valid CMD frames (the controller's ID) from a third node, every 10 ms over the
+        whole run (started before the pair: the processes take seconds to start here)."""
+        for policy in ("log", "fault"):
+            name = f"hostile-foreign-sender-{policy}"
+            bus = {**TOLERANT, "on_foreign_sender": policy}
+            p, st, fig = self._hostile_pair(name, ctl_bus=bus, duration=max(self.dur, 8.0),
+                                            background=["rogue", "--frame", "CMD", "--count", "100000",
+                                                        "--gap", "0.01"])
+            ctl0 = Side.load(p.out / "controller")
+            first = ctl0.first("foreign_sender")
+            row, ctl, emu = standard_row(name, "foreign sender of the controller's CMD ID (CRC-valid, u = 0, "
+                                         "enable = 0)", f"every 10 ms over the run; on_foreign_sender: {policy}",
+                                         p.out, self.clean.get("tolerant"), st, onset=first["t"] if first else None)
+            fs = ctl.summary.get("foreign_sender") or {}
+            cmd_id = f"{0x201:X}#"
+            logged = sum(1 for line in open(p.out / "controller" / "frames.log") if f" {cmd_id}" in line) \
+                if (p.out / "controller" / "frames.log").exists() else 0
+            extra = logged - (ctl.summary.get("frames_sent") or {}).get("CMD", 0)
+            row.injected = f"{fig.get('sent', 0)} rogue CMD (over the whole run)"
+            row.verdict = (f"ctl counted {fs.get('frames', 0)} foreign-sender frames while it ran; its frames.log "
+                           f"holds {extra} CMD frames it did not send; {ctl.count('foreign_sender')} events; "
+                           f"ctl {ctl.summary.get('state')} ({ctl.summary.get('fault_reason')})")
+            row.figures.update({"rogue": fig, "logged_foreign": extra})
+            self.add(row)
+
+    def flood_memory(self, seconds: float) -> None:
+        res = {}
+        for label, flood in (("unflooded", False), ("flooded", True)):
+            name = f"hostile-memory-{label}"
+
+            def third(p: Pair) -> dict:
+                time.sleep(2.0)
+                rss0 = {n: rss_kb(pr.pid) for n, pr in p.procs.items()}
+                time.sleep(seconds)
+                return {"rss_kb": {n: rss_kb(pr.pid) for n, pr in p.procs.items()}, "rss_start_kb": rss0}
+
+            # no mlockall: it maps everything in (and may be refused), hiding the heap's growth;
+            # the flood runs from before the pair starts until the controller ends
+            nolock = {**PATIENT, "lock_memory": "false"}
+            fig: dict = {}
+            p, st, flood_fig = self._hostile_pair(name, third, duration=seconds + 8.0, ctl_bus=nolock,
+                                                  emu_bus=nolock,
+                                                  background=["flood", "--ids", "ext", "--rate", "0"] if flood else None,
+                                                  keep_third=True)
+            fig = {**flood_fig.pop("third", {}), **flood_fig}
+            sizes = {n: (p.out / n / "summary.json").stat().st_size if (p.out / n / "summary.json").exists() else None
+                     for n in ("controller", "emulator")}
+            res[label] = {"fig": fig, "summary_bytes": sizes, "status": st, "out": p.out}
+        fl, un = res["flooded"], res["unflooded"]
+        ctl, emu = Side.load(fl["out"] / "controller"), Side.load(fl["out"] / "emulator")
+        d = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (un["fig"].get("rss_kb", {}).get(n) or 0)
+             for n in ("controller", "emulator")}
+        g = {n: (fl["fig"].get("rss_kb", {}).get(n) or 0) - (fl["fig"].get("rss_start_kb", {}).get(n) or 0)
+             for n in ("controller", "emulator")}
+        row = Row("hostile-memory", f"{seconds:.0f} s flood of random 29-bit IDs",
+                  f"as fast as one sender goes: {fl['fig'].get('rate_achieved', '?')} frames/s sent",
+                  behaviour(ctl, emu), f"{fl['fig'].get('sent', 0)} frames",
+                  f"ctl {self._iface(ctl)}; emu {self._iface(emu)}", "-",
+                  verdict=(f"RSS at the end of the flood minus the unflooded run's at the same time: ctl {d['controller']} kB, "
+                           f"emu {d['emulator']} kB (bound 5120); growth during the flood ctl {g['controller']} kB, "
+                           f"emu {g['emulator']} kB; summary.json ctl {fl['summary_bytes']['controller']} B, "
+                           f"emu {fl['summary_bytes']['emulator']} B (bound 65536)"),
+                  figures={"flooded": {k: v for k, v in fl.items() if k != "out"},
+                           "unflooded": {k: v for k, v in un.items() if k != "out"}, "rss_delta_kb": d,
+                           "rss_growth_kb": g})
+        self.add(row)
+
+    def sighup(self) -> None:
+        name = "hostile-sighup"
+        times = {}
+
+        def hup(p: Pair) -> dict:
+            time.sleep(1.0)
+            times["t"] = time.time()
+            p.procs["controller"].signal(signal.SIGHUP)
+            p.procs["controller"].wait(30)
+            p.procs["emulator"].signal(signal.SIGHUP)
+            return {"sent": time.time()}
+
+        p, st, fig = self._hostile_pair(name, hup, duration=60.0)
+        row, ctl, emu = standard_row(name, "SIGHUP to both processes (controller first)", "-", p.out,
+                                     self.clean.get("tolerant"), st, onset=times.get("t"))
+        last = emu.data[-1] if len(emu.data) else None
+        ok_last = last is not None and last[emu.cols.index("u1")] == 0 and last[emu.cols.index("u2")] == 0 \
+            and last[emu.cols.index("enabled")] == 0
+        row.verdict = (f"exits {st}; stop_signal ctl {ctl.summary.get('stop_signal')}, emu {emu.summary.get('stop_signal')}; "
+                       f"emulator trace ends on 0 V, disabled: {'yes' if ok_last else 'NO'}; "
+                       f"drive_at_stop {emu.summary.get('drive_at_stop')}")
+        self.add(row)
+
+    def fjr_hil_stopped(self) -> None:
+        name = "hostile-fjr-hil-sigterm"
+        out = self.out / name
+        if out.exists():
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+        cfg = out / "bus.yaml"
+        cfg.write_text("bus:\n  watchdog_periods: 50\n")
+        p = subprocess.Popen([sys.executable, "-m", "fjr_rt.cli.hil", "--case", "1", "--mode", "realtime",
+                              "--duration", "60", "--config", str(cfg), "--out", str(out / "run")],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                             start_new_session=True)
+        pids = {}
+        end = time.time() + 120
+        while time.time() < end and len(pids) < 2 and p.poll() is None:
+            for role in ("controller", "emulator"):
+                ev = read_events(out / "run" / role / "events.jsonl")
+                if any(e.get("event") == "state" and e.get("new") == "operational" for e in ev):
+                    pids[role] = next(e["pid"] for e in ev if e.get("event") == "config")
+            time.sleep(0.1)
+        time.sleep(1.0)
+        t0 = time.time()
+        p.send_signal(signal.SIGTERM)
+        try:
+            _stdout, stderr = p.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            _stdout, stderr = p.communicate()
+        t_exit = time.time() - t0
+        time.sleep(2.0)
+        alive = [pid for pid in pids.values() if os.path.exists(f"/proc/{pid}")
+                 and open(f"/proc/{pid}/stat").read().split(") ")[-1][0] != "Z"]
+        ctl, emu = Side.load(out / "run" / "controller"), Side.load(out / "run" / "emulator")
+        row = Row(name, "fjr-hil stopped by SIGTERM (to fjr-hil alone)", "-", behaviour(ctl, emu), "-", "-", "-",
+                  verdict=(f"exit {p.returncode} after {t_exit:.2f} s; children alive 2 s later: {alive or 'none'}; "
+                           f"stop_signal ctl {ctl.summary.get('stop_signal')}, emu {emu.summary.get('stop_signal')}; "
+                           f"traceback: {'YES' if 'Traceback' in stderr else 'no'}"),
+                  figures={"exit": p.returncode, "t_exit_s": t_exit, "alive": alive, "pids": pids})
+        self.add(row)
+
 
 # -- corruption replay -----------------------------------------------------------------
 def replay_corruption(out: Path) -> dict:
@@ -460,7 +728,7 @@ def replay_corruption(out: Path) -> dict:
     # the backlog queued before the controller ran is logged but discarded unclassified
     backlog = sum(e.get("frames", 0) for e in read_events(out / "controller" / "events.jsonl")
                   if e.get("event") == "rx_backlog_discarded")
-    res = {"corrupted": 0, "crc_caught": 0, "crc_passed": 0, "caught_later": 0, "accepted_corrupted": 0,
+    res: dict[str, Any] = {"corrupted": 0, "crc_caught": 0, "crc_passed": 0, "caught_later": 0, "accepted_corrupted": 0,
            "later_by_class": {}, "genuine": 0}
     with can.LogReader(str(out / "controller" / "frames.log")) as r:
         for m in r:
@@ -509,7 +777,7 @@ def _emu_commands(out_emu: Path) -> list[tuple[float, int]]:
         for m in r:
             if m.arbitration_id == fid:
                 err, _c, vals = dec(bytes(m.data))
-                if not err:
+                if not err and vals is not None:
                     out.append((m.timestamp, int(vals[idx])))
     return out
 
@@ -545,7 +813,7 @@ def check_controller_kill(out: Path, emu: Side, onset: float) -> str:
         return "CHECK: no latch after the kill"
     tsim, seq, latched = emu.col("t"), emu.col("cmd_seq"), emu.col("latched")
     i_lat = int(np.searchsorted(tsim, lat["t_sim"] - 1e-9))
-    before = np.flatnonzero((latched[:i_lat] == 0))
+    before = np.flatnonzero(latched[:i_lat] == 0)
     if not before.size:
         return "CHECK: no applied command before the latch"
     last_seq = seq[before[-1]]
@@ -649,7 +917,8 @@ def run_soak(out: Path, seconds: float, watchdog: int = 1000) -> dict:
         "emu_overruns": emu.summary.get("timing", {}).get("overruns"),
         "timing_ctl": ctl.summary.get("timing"), "timing_emu": emu.summary.get("timing"),
         "frames_logged": ctl.summary.get("frames_logged"),
-        "frames_log_lines": sum(1 for _ in open(out / "controller" / "frames.log")) if (out / "controller" / "frames.log").exists() else None,
+        "frames_log_lines": (sum(1 for _ in open(out / "controller" / "frames.log"))
+                             if (out / "controller" / "frames.log").exists() else None),
         "rss_settle_s": settle, "rss_ctl_kb": growth(1), "rss_emu_kb": growth(2), "rss_samples": samples,
         "stop_event": bool(ctl.first("stop")), "emu_latches": emu.summary.get("latches"),
         "rx_ctl": ctl.rx.get("counts"), "rx_emu": emu.rx.get("counts"),
@@ -668,7 +937,7 @@ def esc(s: str) -> str:
 
 
 def markdown(rows: list[Row], meta: dict, soak: dict | None) -> str:
-    lines = [f"# Reliability table", "",
+    lines = ["# Reliability table", "",
              f"Generated by `{meta['command']}` on {meta['date']} ({meta['host']}: {meta['cpus']} CPUs, "
              f"load average {meta['load']}); bus udp_multicast; case 1, real-time 1 kHz unless stated.", "",
              HEADER, "|" + "---|" * 11]
@@ -696,7 +965,8 @@ def merge(out: Path, sources: list[Path], soak_json: Path | None) -> None:
             if (run / "controller").exists():
                 ctl, emu = Side.load(run / "controller"), Side.load(run / "emulator")
                 row.did = behaviour(ctl, emu)
-                row.injected = injected(ctl, emu)[0]
+                if not row.name.startswith("hostile-"):  # a third node's traffic is not the fault layer's
+                    row.injected = injected(ctl, emu)[0]
             if row.name == "kill-controller" and (run / "emulator").exists() and row.figures.get("onset"):
                 row.verdict = check_controller_kill(run, Side.load(run / "emulator"), row.figures["onset"])
             rows[row.name] = row
@@ -714,7 +984,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs (2 s), 10^4 corrupted frames")
     ap.add_argument("--out", default="runs/reliability")
-    ap.add_argument("--only", nargs="*", help="scenarios: clean loss dup corrupt silence kill config")
+    ap.add_argument("--only", nargs="*", help="scenarios: clean loss dup corrupt silence kill config hostile")
     ap.add_argument("--soak", nargs="?", const=600.0, type=float, metavar="SECONDS",
                     help="also run the long soak (default 600 s); not in CI")
     ap.add_argument("--soak-only", action="store_true", help="only the soak")
@@ -732,7 +1002,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     suite = Suite(out, args.quick)
-    only = set(args.only or ["clean", "loss", "dup", "corrupt", "silence", "kill", "config"])
+    only = set(args.only or ["clean", "loss", "dup", "corrupt", "silence", "kill", "config", "hostile"])
     t0 = time.time()
     soak = None
     if not args.soak_only:
@@ -740,7 +1010,8 @@ def main(argv: list[str] | None = None) -> int:
             suite.clean_runs()
         steps = [("loss", suite.loss), ("dup", suite.dup_reorder), ("corrupt", suite.corruption),
                  ("silence", suite.silence), ("kill", suite.kill_emulator), ("kill", suite.kill_controller),
-                 ("config", suite.config_matrix)]
+                 ("config", suite.config_matrix), ("hostile", suite.hostile_bus),
+                 ("hostile-memory", lambda: suite.flood_memory(30.0)), ("hostile-sender", suite.foreign_sender)]
         for key, fn in steps:
             if key in only:
                 fn()

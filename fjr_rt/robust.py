@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -129,6 +129,7 @@ def scenario_metrics(cfg: Config, names: Sequence[str], X: np.ndarray, ens: Ense
             out = np.empty((n, m, met.shape[1]))
         for k, s in enumerate(scen):
             out[:, s, :] = met[k * n:(k + 1) * n]
+    assert out is not None  # at least one scenario group
     return out
 
 

@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import prange
 
-from plant_emulator.numba_cache import cached_njit
-
 from plant_emulator.dynamics import inside_envelope, inside_envelope_lane, rk4_lanes, rk4_period_work
+from plant_emulator.numba_cache import cached_njit
 from plant_emulator.params import N_STATES, pack_plant
 from plant_emulator.sensors import (
     command_on_bus, command_on_bus_lanes, measure, measure_lanes, quantization_table,
@@ -63,7 +62,7 @@ def pack_controller(cfg: Config) -> np.ndarray:
     cp = np.zeros(N_CONTROLLER_PARAMS)
     for param in PARAMS:
         if param.path is not None:
-            value = c
+            value: Any = c
             for part in param.path:
                 value = getattr(value, part)
             cp[param.index] = value

@@ -3,7 +3,6 @@ equal to fjr-sim bit for bit."""
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest

@@ -90,7 +90,8 @@ def test_second_step_differences_and_adaptive_output():
         xi = _xi(e2, de)
         u_expected = max(-40.0, min(40.0, st1[j, S_THETA:S_THETA + N_RULES] @ xi + KB * e2))
         assert u2[j] == pytest.approx(u_expected, rel=1e-12, abs=1e-12)
-        np.testing.assert_allclose(st2[j, S_THETA:S_THETA + N_RULES], st1[j, S_THETA:S_THETA + N_RULES] + TS * GAMMA1 * e2 * xi / KB,
+        theta1 = st1[j, S_THETA:S_THETA + N_RULES]
+        np.testing.assert_allclose(st2[j, S_THETA:S_THETA + N_RULES], theta1 + TS * GAMMA1 * e2 * xi / KB,
                                    rtol=1e-12, atol=1e-15)
 
 

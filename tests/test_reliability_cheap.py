@@ -19,6 +19,7 @@ from fjr_rt.hil import compare_with_offline, read_trace, run_hil
 from fjr_rt.pair import private_bus
 from fjr_rt.runtime.recorder import read_events
 
+
 def overlay(path: Path, **bus) -> list[str]:
     path.write_text("bus:\n" + "".join(f"  {k}: {v}\n" for k, v in bus.items()))
     return ["--config", str(path)]
@@ -45,7 +46,12 @@ def test_duplicates_never_applied_lockstep(tmp_path, offline_case1):
     f = res.controller["faults"]
     assert f["tx"]["duplicated"] > 0 and f["rx"]["duplicated"] > 0
     assert res.emulator["frames_received"]["counts"]["REPEATED"] == f["tx"]["duplicated"]
-    assert res.controller["frames_received"]["counts"]["REPEATED"] == f["rx"]["duplicated"]
+    # a duplicate made while the start-up backlog was being discarded is never classified
+    backlog = sum(e.get("frames", 0) for e in events(res.out / "controller") if e["event"] == "rx_backlog_discarded")
+    rep = res.controller["frames_received"]["counts"]["REPEATED"]
+    assert f["rx"]["duplicated"] - backlog <= rep <= f["rx"]["duplicated"], (rep, f["rx"], backlog)
+    classified = sum(res.controller["frames_received"]["counts"].values())
+    assert classified == f["rx"]["frames"] + f["rx"]["duplicated"] - backlog  # every other frame counted
     n, dth, du, dTh = compare_with_offline(res.out, offline_case1)
     assert n >= 300 and dth == du == dTh == 0.0
 
@@ -83,7 +89,7 @@ def test_loss_5pct_realtime_completes_or_fails_safe(tmp_path):
     cfg = overlay(tmp_path / "bus.yaml", watchdog_periods=50)
     res = run_hil(1, "realtime", out, 1.5, bus=private_bus(), quiet=True, extra_args=cfg,
                   controller_args=["--fault", "drop=0.05,seed=2"])
-    ctl, emu = res.controller, res.emulator
+    ctl = res.controller
     assert res.controller_status in (0, 3) and res.emulator_status == 0
     assert ctl["state"] in ("stopped", "fault")
     if ctl["state"] == "fault":

@@ -38,7 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--montecarlo", action="store_true", help="run the Monte-Carlo robustness study")
     ap.add_argument("--draws", type=ranged("[1, 1e5]", True), help="Monte-Carlo draws, 1..100000 (default 100)")
     ap.add_argument("--seed", type=ranged("[0, 1e18]", True), help="Monte-Carlo seed, 0..1e18")
-    ap.add_argument("--duration", type=ranged("(0, 1e5]"), help="horizon in s for everything, in (0, 1e5] (default the 20 s reference)")
+    ap.add_argument("--duration", type=ranged("(0, 1e5]"),
+                    help="horizon in s for everything, in (0, 1e5] (default the 20 s reference)")
     ap.add_argument("--out", help="output directory (default runs/compare; the committed figures: "
                                   "make compare-figures = --out docs/figures/compare)")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import threading
 from pathlib import Path
 
 from .common import EXIT_CONFIG, Parser, check_out_dir, ranged, run_cli
@@ -107,7 +108,7 @@ def bus_check(config: str | None, gains: Path, duration: float, out: Path, realt
 SIGTERM_GRACE = 0.05  # s
 
 
-def _interrupt_on_signals(study) -> "threading.Event":
+def _interrupt_on_signals(study) -> threading.Event:
     """SIGTERM, and SIGINT even when the shell started us with it ignored (``cmd &``), stop the
     study like Ctrl-C: the finished trials stay on disk and the reports are written.
 

@@ -18,13 +18,13 @@ unbounded between drains (a drain empties them) and :meth:`close` drains what is
 from __future__ import annotations
 
 import json
-import os
 import re
 import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
+from collections.abc import Iterable, Sequence
 
 import can
 import numpy as np
