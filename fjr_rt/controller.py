@@ -107,7 +107,8 @@ def _outer_ff(j, theta_d, theta, cp, st, lane):
     # a positive E asks for more rotor angle, i.e. more positive voltage
     if cp[C_ANTI_WINDUP, lane] == 0.0 or sat == 0.0 or sat * err < 0.0:
         st[j, S_INTEGRAL, lane] += ts * err
-    return (theta_d + cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * st[j, S_INTEGRAL, lane]) / cp[C_GEAR_NOM, lane]
+    link = theta_d + cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * st[j, S_INTEGRAL, lane]
+    return link / cp[C_GEAR_NOM, lane]
 
 
 @cached_njit(inline="always")

@@ -38,7 +38,7 @@ def _config(kind: str):
 def _rows(cfg, seed: int):
     rng = np.random.default_rng(seed)
     cps = np.tile(pack_controller(cfg), (N, 1))
-    for name, (idx, _path) in PARAMETERS.items():
+    for idx, _path in PARAMETERS.values():
         cps[:, idx] *= rng.uniform(0.1, 6.0, N)
         if cps[0, idx] == 0.0:  # an option off by default (slew limit, leak, box ...): on for some
             on = rng.random(N) < 0.5
