@@ -90,8 +90,13 @@ def _pair(procs, tmp_path, duration=None, ctl_bus=None, emu_bus=None, mode="real
     return bus, emu, ctl
 
 
+PATIENT = dict(watchdog_periods=100_000, session_timeout=3600.0)  # a loaded host stalls for > 1 s
+
+
 def test_malformed_datagrams_are_rejected_and_the_pair_runs_on(procs, tmp_path):
-    bus, emu, ctl = _pair(procs, tmp_path, duration=3.0)
+    # before issue 12 the first of these datagrams faulted both (bus_error, exit 3) at once;
+    # the watchdogs are out of reach so that a scheduling stall cannot stand in for that
+    bus, emu, ctl = _pair(procs, tmp_path, duration=3.0, ctl_bus=PATIENT, emu_bus=PATIENT)
     rounds = 3
     hostile.malformed(bus.channel, bus.port, repeat=rounds, gap=0.005)
     # the same by unicast to the port (reaches one of the sockets bound to it)

@@ -45,7 +45,11 @@ def test_duplicates_never_applied_lockstep(tmp_path, offline_case1):
     assert res.ok, (res.controller_status, res.emulator_status)
     f = res.controller["faults"]
     assert f["tx"]["duplicated"] > 0 and f["rx"]["duplicated"] > 0
-    assert res.emulator["frames_received"]["counts"]["REPEATED"] == f["tx"]["duplicated"]
+    # a duplicate of a frame sent before the session was bound is ERROR (unbound), not REPEATED
+    er = res.emulator["frames_received"]
+    e_backlog = sum(e.get("frames", 0) for e in events(res.out / "emulator") if e["event"] == "rx_backlog_discarded")
+    lo = f["tx"]["duplicated"] - er["errors"].get("unbound", 0) - e_backlog
+    assert lo <= er["counts"]["REPEATED"] <= f["tx"]["duplicated"], (er, f["tx"], e_backlog)
     # a duplicate made while the start-up backlog was being discarded is never classified
     backlog = sum(e.get("frames", 0) for e in events(res.out / "controller") if e["event"] == "rx_backlog_discarded")
     rep = res.controller["frames_received"]["counts"]["REPEATED"]
