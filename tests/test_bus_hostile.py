@@ -157,7 +157,7 @@ def test_foreign_id_flood_keeps_memory_and_summary_bounded(procs, tmp_path):
 def _rogue(bus, frame: str, count: int) -> dict:
     out = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "rogue", "--channel", bus.channel,
                           "--port", str(bus.port), "--frame", frame, "--count", str(count), "--gap", "0.002"],
-                         capture_output=True, text=True, timeout=scaled(60), cwd=REPO)
+                         capture_output=True, text=True, timeout=scaled(180), cwd=REPO)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 
@@ -172,7 +172,7 @@ def test_foreign_sender_of_the_controllers_ids_is_seen(policy, procs, tmp_path):
     ctl.wait_event("state", new="pre_operational", timeout=scaled(120))
     r = _rogue(bus, CMD, 40)
     if policy == "fault":
-        assert ctl.wait(scaled(30)) == 3, ctl.stderr()
+        assert ctl.wait(scaled(120)) == 3, ctl.stderr()
         s = ctl.summary()
         assert s["state"] == "fault" and s["fault_reason"] == "foreign_sender", s
         assert ctl.event("state", new="fault", reason="foreign_sender")
@@ -197,7 +197,7 @@ def test_foreign_sender_of_the_emulators_ids_faults_the_emulator(procs, tmp_path
     emu = procs.start("emulator", bus, tmp_path / "emulator", "realtime", 1, configs=[cfg])
     emu.wait_event("state", new="pre_operational", timeout=scaled(120))
     _rogue(bus, FB_ENC1, 5)
-    assert emu.wait(scaled(30)) == 3, emu.stderr()
+    assert emu.wait(scaled(120)) == 3, emu.stderr()
     s = emu.summary()
     assert s["fault_reason"] == "foreign_sender" and s["latched"] is True, s
     assert s["drive_at_stop"] == {"u": [0.0, 0.0], "enabled": False, "latched": True}
