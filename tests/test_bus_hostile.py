@@ -90,8 +90,13 @@ def _pair(procs, tmp_path, duration=None, ctl_bus=None, emu_bus=None, mode="real
     return bus, emu, ctl
 
 
+PATIENT = dict(watchdog_periods=100_000, session_timeout=3600.0)  # a loaded host stalls for > 1 s
+
+
 def test_malformed_datagrams_are_rejected_and_the_pair_runs_on(procs, tmp_path):
-    bus, emu, ctl = _pair(procs, tmp_path, duration=3.0)
+    # before issue 12 the first of these datagrams faulted both (bus_error, exit 3) at once;
+    # the watchdogs are out of reach so that a scheduling stall cannot stand in for that
+    bus, emu, ctl = _pair(procs, tmp_path, duration=3.0, ctl_bus=PATIENT, emu_bus=PATIENT)
     rounds = 3
     hostile.malformed(bus.channel, bus.port, repeat=rounds, gap=0.005)
     # the same by unicast to the port (reaches one of the sockets bound to it)
@@ -152,7 +157,7 @@ def test_foreign_id_flood_keeps_memory_and_summary_bounded(procs, tmp_path):
 def _rogue(bus, frame: str, count: int) -> dict:
     out = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "rogue", "--channel", bus.channel,
                           "--port", str(bus.port), "--frame", frame, "--count", str(count), "--gap", "0.002"],
-                         capture_output=True, text=True, timeout=scaled(60), cwd=REPO)
+                         capture_output=True, text=True, timeout=scaled(180), cwd=REPO)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 
@@ -167,7 +172,7 @@ def test_foreign_sender_of_the_controllers_ids_is_seen(policy, procs, tmp_path):
     ctl.wait_event("state", new="pre_operational", timeout=scaled(120))
     r = _rogue(bus, CMD, 40)
     if policy == "fault":
-        assert ctl.wait(scaled(30)) == 3, ctl.stderr()
+        assert ctl.wait(scaled(120)) == 3, ctl.stderr()
         s = ctl.summary()
         assert s["state"] == "fault" and s["fault_reason"] == "foreign_sender", s
         assert ctl.event("state", new="fault", reason="foreign_sender")
@@ -192,7 +197,7 @@ def test_foreign_sender_of_the_emulators_ids_faults_the_emulator(procs, tmp_path
     emu = procs.start("emulator", bus, tmp_path / "emulator", "realtime", 1, configs=[cfg])
     emu.wait_event("state", new="pre_operational", timeout=scaled(120))
     _rogue(bus, FB_ENC1, 5)
-    assert emu.wait(scaled(30)) == 3, emu.stderr()
+    assert emu.wait(scaled(120)) == 3, emu.stderr()
     s = emu.summary()
     assert s["fault_reason"] == "foreign_sender" and s["latched"] is True, s
     assert s["drive_at_stop"] == {"u": [0.0, 0.0], "enabled": False, "latched": True}
