@@ -139,7 +139,8 @@ def lockstep_run(vcan_channel, candump_module, tmp_path_factory, guest_timeout, 
     t0 = time.monotonic()
     # a stalled process in the loaded guest must not trip the lock-step timeout: this run
     # is about the trajectory and the frames
-    cfg = overlay(base / "bus.yaml", startup_timeout=guest_timeout(10), lockstep_timeout=guest_timeout(1))
+    cfg = overlay(base / "bus.yaml", startup_timeout=guest_timeout(10), lockstep_timeout=guest_timeout(1),
+                  session_timeout=guest_timeout(10))
     cap = candump_module(extra_args=("-d", "-r", str(1 << 22)))  # drop monitor, 4 MiB rx buffer
     cap.__enter__()
     decoder = subprocess.Popen([sys.executable, "-m", "cantools", "decode", "-s", str(DBC)], cwd=REPO,
@@ -260,7 +261,9 @@ def test_realtime_run_then_vcan0_down_fails_safe(vcan_channel, vcan_link, tmp_pa
     # A watchdog generous enough that the loaded, emulated guest does not trip it while the
     # bus is up (the test checks the fault comes after the bus went down).
     wd = 200 if time_scale <= 1 else 2000
-    cfg = overlay(tmp_path / "bus.yaml", watchdog_periods=wd, startup_timeout=guest_timeout(10))
+    # and a session timeout beyond the guest's stalls (the default 1 s releases the session there)
+    cfg = overlay(tmp_path / "bus.yaml", watchdog_periods=wd, startup_timeout=guest_timeout(10),
+                  session_timeout=guest_timeout(10))
     run_for = 5.0 if IN_GUEST else 1.0  # s of real-time operation before the bus goes down
     t0 = time.monotonic()
     emu = start_node("emulator", tmp_path, vcan_channel, "realtime", [cfg])
