@@ -147,7 +147,8 @@ class EmulatorNode(BusNode):
                 self.peer = PeerTracker()
                 self.peer.update(nonce, values[i_state], values[i_mode], t)
                 self.disable_seen = False  # a re-enable must come wholly from this session
-                self.rx.reset()
+                # (bind_session resets the session frames' counters; the heartbeat's stays, so a
+                # duplicate of this very heartbeat is still REPEATED)
                 if self.announce:
                     print(f"fjr-emulator: controller {nonce:08x} joined (session bound)",
                           file=sys.stderr, flush=True)
