@@ -16,7 +16,8 @@ import re
 import types
 import typing
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
+from collections.abc import Mapping
 
 #: Memory budget of one run's preallocated arrays (trace, error and command records), bytes.
 MEMORY_BUDGET = 1 << 30
@@ -51,7 +52,7 @@ class Range:
     text: str
 
     @classmethod
-    def parse(cls, text: str) -> "Range":
+    def parse(cls, text: str) -> Range:
         m = _RANGE.match(text)
         if not m:
             raise ValueError(f"not an interval: {text!r}")
@@ -137,7 +138,7 @@ def convert(tp: Any, value: Any, path: str) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             fail(path, f"expected a mapping, got {type(value).__name__}")
-        return build(tp, value, path)
+        return build(typing.cast(type, tp), value, path)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
@@ -287,7 +288,7 @@ def numeric_fields(cls: type) -> list[tuple[type, str]]:
             tp = hints[f.name]
             nested = [a for a in (tp, *typing.get_args(tp)) if dataclasses.is_dataclass(a)]
             for n in nested:
-                walk(n)
+                walk(typing.cast(type, n))
             if not nested and numeric(tp) and tp is not bool:
                 out.append((c, f.name))
 

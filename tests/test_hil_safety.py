@@ -227,9 +227,28 @@ def _play_emulator(peer: Peer, duration: float, feedback: bool = True) -> None:
         peer.drain(TS)
 
 
+def _assert_watchdog_held(ctl, periods: int) -> int:
+    """The controller never ran a cycle on feedback older than the watchdog, and faulted at the
+    first cycle that would have (cycles, not wall time: exact on a loaded machine too)."""
+    cols, c = ctl.trace()
+    fb_age = c[:, cols.index("fb_age")]
+    assert len(c) and (fb_age <= periods * TS).all(), fb_age.max()
+    fault = _fault_event(ctl)
+    last = int(c[-1, cols.index("cycle")])
+    assert fault["detail"] > last, (fault, last)
+    why = fault["why"]
+    age_ms = float(why.split(" for ")[1].split(" ms")[0])
+    assert age_ms > periods * TS * 1e3, why
+    return last
+
+
+WATCHDOG = 30  # periods: test-side jitter (the test sends the feedback) stays below it
+
+
 def test_controller_feedback_watchdog_faults(procs, hil_bus, tmp_path):
-    """No fresh valid feedback for 3 periods -> zero commands, EMCY feedback_timeout, exit 3."""
-    cfg = bus_overlay(tmp_path / "bus.yaml", startup_timeout=scaled(60.0))
+    """No fresh valid feedback for the watchdog's periods -> zero commands, EMCY feedback_timeout,
+    exit 3; the fault comes after the feedback stopped, at the first cycle past the watchdog."""
+    cfg = bus_overlay(tmp_path / "bus.yaml", startup_timeout=scaled(60.0), watchdog_periods=WATCHDOG)
     ctl = procs.start("controller", hil_bus, tmp_path / "controller", "realtime", 1, configs=[cfg],
                       duration=30)
     ctl.wait_event("state", new="pre_operational", timeout=60)
@@ -246,11 +265,13 @@ def test_controller_feedback_watchdog_faults(procs, hil_bus, tmp_path):
     assert ctl.wait(30) == 3
     fault = _fault_event(ctl)
     assert fault["reason"] == "feedback_timeout"
+    assert fault["t"] > t_stop, "the watchdog tripped while the feedback was still coming"
     assert ctl.summary()["fault_reason"] == "feedback_timeout"
     t_emcy = _assert_emcy(ctl, EMCY_CONTROLLER, "feedback_timeout")
     _assert_zero_commands_at_end(ctl)
+    _assert_watchdog_held(ctl, WATCHDOG)
     print(f"\ncontroller fault {1e3 * (t_emcy - t_stop):.1f} ms after the feedback stopped "
-          f"(watchdog 3 periods; negative = tripped earlier on test-side jitter)")
+          f"(watchdog {WATCHDOG} periods)")
 
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
@@ -289,6 +310,53 @@ def test_controller_peer_restart_is_not_resumed(procs, hil_bus, tmp_path):
     _assert_zero_commands_at_end(ctl)
 
 
+def test_restarted_emulators_first_heartbeat_names_the_fault(procs, hil_bus, tmp_path):
+    """A restarted emulator's first heartbeat carries a new nonce with its counter from 0, out
+    of sequence for the receiver: the E2E check rejects it, yet the controller must note that
+    nonce (ControllerNode.on_out_of_sequence), so that when the bound session's feedback stops
+    the watchdog FAULT says peer_restarted, naming the new emulator. The test sends that one
+    heartbeat and nothing else of the new session: without the hook the fault would be a plain
+    feedback_timeout. (A try where the load starved the controller past its watchdog before the
+    restart is repeated, and said.)"""
+    wd = 300  # periods: the bound session's feedback must not look stopped before the restart
+    notes = []
+    for attempt in range(3):
+        out = tmp_path / f"try{attempt}"
+        cfg = bus_overlay(tmp_path / f"bus{attempt}.yaml", startup_timeout=scaled(60.0), watchdog_periods=wd)
+        ctl = procs.start("controller", hil_bus, out / "controller", "realtime", 1, configs=[cfg],
+                          duration=30)
+        ctl.wait_event("state", new="pre_operational", timeout=60)
+        peer = Peer(hil_bus, CTL_RX, nonce=0xAAAA0001)
+        try:
+            _play_emulator(peer, 0.3)
+            ctl.wait_event("state", new="operational", timeout=10)
+            # the old session's last heartbeat has counter 7, so the new session's 0 is a gap
+            # of 8: out of sequence (a gap of 1 or 2, max_delta_counter, would pass as lost frames)
+            while peer.proto._tx_counter[HEARTBEAT_EMULATOR] != 7:
+                peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)
+                _feedback(peer)
+                peer.drain(TS)
+            _play_emulator(peer, 0.05)  # feedback only (the next heartbeat is due in 100 ms)
+            peer.restart(0xBBBB0002)
+            t_restart = time.time()
+            peer.heartbeat(HEARTBEAT_EMULATOR, OPERATIONAL, REALTIME)  # counter 0 after 7: rejected
+            peer.drain(wd * TS + 0.5)  # no feedback of the bound session any more
+        finally:
+            peer.close()
+        assert ctl.wait(30) == 3, ctl.stderr()
+        fault = _fault_event(ctl)
+        if fault["t"] < t_restart:
+            notes.append(f"try {attempt}: the watchdog tripped before the restart ({fault.get('why')})")
+            continue
+        assert fault["reason"] == "peer_restarted" and fault["detail"] == 0xBBBB0002, fault
+        _assert_emcy(ctl, EMCY_CONTROLLER, "peer_restarted")
+        _assert_zero_commands_at_end(ctl)
+        print(f"\nrestarted emulator: controller fault {1e3 * (fault['t'] - t_restart):.1f} ms after its "
+              f"first (out-of-sequence) heartbeat (watchdog {wd} periods); " + ("; ".join(notes) or "first try"))
+        return
+    pytest.fail("; ".join(notes))
+
+
 # -- both processes: signals, kills -----------------------------------------------------
 def _start_pair(procs, bus, tmp_path, mode: str, emu_bus: dict, ctl_bus: dict, duration=None):
     ecfg = bus_overlay(tmp_path / "emu.yaml", **emu_bus)
@@ -302,9 +370,11 @@ def _start_pair(procs, bus, tmp_path, mode: str, emu_bus: dict, ctl_bus: dict, d
 
 
 @pytest.mark.parametrize("mode,ctl_sig,emu_sig", [("realtime", "SIGINT", "SIGTERM"),
-                                                  ("lockstep", "SIGTERM", "SIGINT")])
+                                                  ("lockstep", "SIGTERM", "SIGINT"),
+                                                  ("realtime", "SIGHUP", "SIGHUP")])
 def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
-    """SIGINT/SIGTERM: zero voltage (CMD u = 0, enable = 0), log flushed, exit 0."""
+    """SIGINT/SIGTERM/SIGHUP: zero voltage (CMD u = 0, enable = 0), log flushed, exit 0; the
+    emulator's trace and summary end on the state it leaves the drive in (0 V, disabled)."""
     big = dict(watchdog_periods=1000, lockstep_timeout=scaled(10.0), on_drive_fault="reenable")
     emu, ctl = _start_pair(procs, hil_bus, tmp_path, mode, big, big)
     time.sleep(0.5)
@@ -323,7 +393,15 @@ def test_signal_stops_cleanly(mode, ctl_sig, emu_sig, procs, hil_bus, tmp_path):
     assert len(c) == ctl.summary()["cycles_recorded"] > 0
     # the emulator saw the disabled commands: its drive ends disabled, not latched
     es = emu.summary()
-    assert es["latched"] is False or es["latches"] >= 0
+    assert es["latched"] is False and es["latches"] == 0
+    assert es["drive_at_stop"] == {"u": [0.0, 0.0], "enabled": False, "latched": False}
+    last = decode(emu.frames(), CMD)[-3:]
+    assert len(last) == 3 and all(v["enable1"] == v["enable2"] == 0 and v["u1"] == v["u2"] == 0
+                                  for _t, v in last), last
+    # the trace ends on the state the emulator left the drive in: 0 V, drive off, not latched
+    ecols, e = emu.trace()
+    assert e[-1, ecols.index("enabled")] == 0 and e[-1, ecols.index("latched")] == 0
+    assert e[-1, ecols.index("u1")] == 0 and e[-1, ecols.index("u2")] == 0
 
 
 def test_kill_emulator_controller_faults_fast(procs, hil_bus, tmp_path):
@@ -353,11 +431,13 @@ def test_kill_emulator_controller_faults_fast(procs, hil_bus, tmp_path):
         assert fault["reason"] == "feedback_timeout"
         t_emcy = _assert_emcy(ctl, EMCY_CONTROLLER, "feedback_timeout")
         _assert_zero_commands_at_end(ctl)
+        _assert_watchdog_held(ctl, wd)
         dt_event, dt_emcy = fault["t"] - t_kill, t_emcy - t_kill
         print(f"\nkill -9 emulator -> controller fault event after {dt_event * 1e3:.1f} ms, "
               f"EMCY frame after {dt_emcy * 1e3:.1f} ms with a {wd}-period watchdog (spec: 50 ms); "
               + ("; ".join(results) or "first try"))
-        assert dt_emcy < scaled(1.0), "generous bound on a loaded machine; the spec's is 50 ms"
+        # the spec's 50 ms is held in cycles above; in wall time only a liveness bound
+        assert dt_emcy < scaled(1.0), "the fault came more than 1 s after the kill"
         check_record_after_kill(emu, t_kill)
         return
     pytest.fail("; ".join(results))

@@ -141,7 +141,7 @@ def test_heartbeat_freshness_per_sender_nonce():
 def test_burst_reported_once_per_window():
     proto, tx, rx = _pair()
     rx.window_failures = 10
-    for i in range(9):
+    for _ in range(9):
         rx.verify(1, b"x" * 16)
         assert rx.burst() == 0
     rx.verify(1, b"x" * 16)

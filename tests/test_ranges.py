@@ -96,7 +96,6 @@ def _load(section: str, mapping: dict):
     if section == "tuning":
         return parse_tuning(mapping)
     if section == "compare":
-        from fjr_rt.compare import load_settings
         import yaml
         from fjr_rt.config import CONFIG_DIR, deep_merge
 

@@ -20,7 +20,6 @@ import signal
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 import pytest
 
 from fjr_rt.protocol import (

@@ -5,24 +5,18 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from typing import Any
 from pathlib import Path
 
 from .common import EXIT_CONFIG, Parser, check_out_dir, ranged, run_cli
-
-
-def _interrupt_on_sigterm() -> None:
-    """SIGTERM stops fjr-hil like Ctrl-C: both processes are stopped (SIGTERM) and waited for."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(prog="fjr-hil", description=__doc__,
                 epilog="The bus: SocketCAN vcan0 when it exists, else python-can udp_multicast on a "
                        "private loopback group. Exit status: 0 both processes stopped cleanly, 2 "
-                       "configuration or usage error (nothing started), 1 a process failed.")
+                       "configuration or usage error (nothing started), 1 a process failed; SIGINT, SIGTERM "
+                       "and SIGHUP are forwarded to both processes, then 130 / 143 / 129.")
     ap.add_argument("--case", type=int, choices=(1, 2, 3), default=1,
                     help="simulation case (docs/model.md §6): 1 hand-set gains, nominal plant; 2 the "
                          "paper's published gains (tuned ones: --gains configs/gains/pso_best.yaml); "
@@ -67,7 +61,6 @@ def _run(args, cfg, extra, out) -> int:
     from ..runtime.node import format_counts
     from ..runtime.timing import format_timing
 
-    _interrupt_on_sigterm()
     res = run_hil(args.case, args.mode, out, args.duration, extra_args=extra + ["--quiet"],
                   controller_args=(["--gains", args.gains] if args.gains else []),
                   auth=not args.no_auth)
@@ -76,7 +69,8 @@ def _run(args, cfg, extra, out) -> int:
           + ("authenticated (ephemeral key)" if res.auth else "not authenticated"))
     if "metrics" in ctl:
         m = ctl["metrics"]
-        s = Summary(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()})
+        fields: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m.items()}
+        s = Summary(**fields)
         print(format_summary(s, "  tracking (E from the measured, quantized joint angle):"))
     for name, d in (("controller", ctl), ("emulator", emu)):
         if d.get("timing"):
@@ -100,6 +94,10 @@ def _run(args, cfg, extra, out) -> int:
         print(f"  lock-step vs fjr-sim over {n} cycles: max |dtheta| {dth:.3g} rad, max |du| {du:.3g} V, "
               f"max |d||Theta||| {dTh:.3g}" + ("  (bit for bit)" if dth == du == dTh == 0 else ""))
     print(f"  record            {res.out}/controller, {res.out}/emulator")
+    if res.stop_signal is not None:  # forwarded to both, which stopped cleanly (or say why not)
+        print(f"fjr-hil: stopped by {signal.Signals(res.stop_signal).name} (forwarded to both processes); "
+              f"controller exit {res.controller_status}, emulator exit {res.emulator_status}", file=sys.stderr)
+        return 128 + res.stop_signal
     if not res.ok:
         print(f"fjr-hil: controller exit {res.controller_status}, emulator exit {res.emulator_status}",
               file=sys.stderr)

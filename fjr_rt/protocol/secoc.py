@@ -146,7 +146,7 @@ class Authenticator:
         """The verified 8-byte PDU of a received frame, or None (counted as a failure)."""
         try:
             if len(data) != FRAME_BYTES:
-                return self._fail()
+                return self._fail()  # type: ignore[func-returns-value]  # None: a failure
             if type(data) is not bytes:
                 data = bytes(data)
             pdu = data[:PDU_BYTES]
@@ -161,13 +161,13 @@ class Authenticator:
                 if fv <= last:
                     fv += 1 << FV_BITS
             if not hmac.compare_digest(self.mac(fid, pdu, fv), data[11:]):
-                return self._fail()
+                return self._fail()  # type: ignore[func-returns-value]  # None: a failure
             if shift is not None and key not in self._rx and len(self._rx) >= 64:
                 self._rx.pop(next(k for k in self._rx if isinstance(k, tuple)))
             self._rx[key] = fv
             return pdu
         except Exception:  # noqa: BLE001 - garbage in must never raise
-            return self._fail()
+            return self._fail()  # type: ignore[func-returns-value]  # None: a failure
 
     def _fail(self) -> None:
         self.failures += 1

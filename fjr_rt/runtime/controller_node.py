@@ -9,7 +9,9 @@ Real-time: cycles on absolute deadlines; each uses the newest valid feedback.
 
 Safety: no fresh valid feedback for ``watchdog_periods`` periods (real-time) or within
 ``lockstep_timeout`` (lock-step) -> zero commands and FAULT; no peer within
-``startup_timeout`` -> FAULT; SIGINT/SIGTERM -> zero voltage, flush, exit 0.
+``startup_timeout`` -> FAULT; a foreign sender of the controller's own IDs -> logged, counted,
+an event (FAULT with ``bus.on_foreign_sender: fault``); SIGINT/SIGTERM/SIGHUP -> zero voltage,
+flush, exit 0.
 
 Session binding: the controller claims the emulator's session nonce in its heartbeat and
 runs only once the emulator's heartbeat confirms it is bound to this controller; then only
@@ -42,7 +44,7 @@ from ..protocol import (
 )
 from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
-from .options import RuntimeOptions
+from .options import RuntimeOptions, bus_guard_options
 from .recorder import RunRecorder
 from .timing import Deadlines, now
 
@@ -60,7 +62,7 @@ class ControllerNode(BusNode):
                  duration: float | None = None) -> None:
         super().__init__(bus, recorder, [FB_ENC1, FB_ENC2, FB_DRIVE, HEARTBEAT_EMULATOR, EMCY_EMULATOR],
                          HEARTBEAT_CONTROLLER, EMCY_CONTROLLER, mode, opts.heartbeat_period,
-                         opts.max_delta_counter)
+                         opts.max_delta_counter, **bus_guard_options(cfg, opts, mode))
         self.cfg = cfg
         self.opts = opts
         self.ts = cfg.controller.ts
@@ -81,7 +83,7 @@ class ControllerNode(BusNode):
         self.theta_d = np.zeros(2)
         self.peer = PeerTracker()
         # newest feedback: values and arrival (monotonic s); a set is complete on FB_DRIVE
-        self._enc = {FB_ENC1: None, FB_ENC2: None}
+        self._enc: dict[str, tuple[float, float] | None] = {FB_ENC1: None, FB_ENC2: None}
         self.fb_time = -math.inf  # arrival of the newest complete feedback set
         self.fb_echo = -1
         self.fb_sets = 0
@@ -122,7 +124,7 @@ class ControllerNode(BusNode):
 
     # -- frames --------------------------------------------------------------------
     def handle(self, name: str | None, values: tuple | None, t: float) -> None:
-        if name is None:
+        if name is None or values is None:
             return
         if name == FB_DRIVE:
             i1, i2, f1, f2, ie = self._i_drive
@@ -153,6 +155,10 @@ class ControllerNode(BusNode):
             ir, idt = self._i_emcy
             self.rec.event("peer_emergency", reason=EMCY_REASONS.get(values[ir], values[ir]),
                            detail=values[idt])
+
+    def foreign_sender_fault(self, msg) -> None:
+        self.fault("foreign_sender", detail=msg.arbitration_id,
+                   why=f"frame {msg.arbitration_id:#05x} with one of the controller's IDs from another sender")
 
     def _on_heartbeat(self, values: tuple, t: float) -> None:
         i_nonce, i_state, i_mode, i_valid, i_peer = self._i_hb
@@ -200,7 +206,7 @@ class ControllerNode(BusNode):
             return
         err, _counter, values = self._hb_decode(bytes(msg.data[:8]))
         i_nonce = self._i_hb[0]
-        if not err and values[i_nonce] != self.session[1]:
+        if not err and values is not None and values[i_nonce] != self.session[1]:
             self.restart_suspect = values[i_nonce]
             self.note_foreign("foreign_emulator", values[i_nonce], why="emulator heartbeat of another session")
 
@@ -289,7 +295,7 @@ class ControllerNode(BusNode):
                 return False
             if t > deadline:
                 self.fault("startup_timeout",
-                           why=(f"no emulator heartbeat" if self.hb_peer is None
+                           why=("no emulator heartbeat" if self.hb_peer is None
                                 else "the emulator did not bind to this controller")
                            + f" within bus.startup_timeout = {self.opts.startup_timeout:g} s")
                 return False

@@ -22,6 +22,7 @@ class RuntimeOptions:
     max_delta_counter: int = 2  # E2E: largest accepted counter gap (frames lost in between)
     emulator_step: float = 0.0  # s, real-time emulator step (0 = the control period)
     on_drive_fault: str = "fault"  # controller policy on a drive fault: fault | reenable
+    on_foreign_sender: str = "log"  # a frame with one of our IDs we did not send: log | fault
     rt_priority: int = 50  # SCHED_FIFO priority asked for in real-time mode
     lock_memory: bool = True  # mlockall in real-time mode
     auth_key_file: str = ""  # shared key (hex or raw, mode 0600): authenticate every frame (CAN FD); "" = off
@@ -30,7 +31,7 @@ class RuntimeOptions:
 limits(RuntimeOptions, bitrate="[1e3, 1e7]", startup_timeout="(0, 3600]", lockstep_timeout="(0, 60]",
        watchdog_periods="[1, 1e5]", heartbeat_period="[1e-3, 10]", max_delta_counter="[1, 14]",
        emulator_step="[0, 1]", rt_priority="[1, 99]", session_timeout="(0, 3600]")
-choices(RuntimeOptions, on_drive_fault=("fault", "reenable"))
+choices(RuntimeOptions, on_drive_fault=("fault", "reenable"), on_foreign_sender=("log", "fault"))
 
 #: most real-time emulator steps per control period (bus.emulator_step = controller.ts / N)
 MAX_EMULATOR_STEPS_PER_PERIOD = 1000
@@ -51,3 +52,13 @@ def runtime_options(cfg: Config) -> RuntimeOptions:
         except AuthKeyError as exc:
             fail("bus.auth_key_file", str(exc))
     return opts
+
+
+def bus_guard_options(cfg: Config, opts: RuntimeOptions, mode: str) -> dict:
+    """BusNode keywords: receive errors for longer than the watchdog (real time:
+    ``watchdog_periods``; lock-step: ``lockstep_timeout``) = bus down; a full transmit queue
+    retried within half a control period; the foreign-sender policy."""
+    ts = cfg.controller.ts
+    down = opts.watchdog_periods * ts if mode == "realtime" else opts.lockstep_timeout
+    return {"bus_down_after": down, "tx_retry": 0.5 * ts,
+            "on_foreign_sender": opts.on_foreign_sender}

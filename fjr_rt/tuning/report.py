@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -114,8 +114,10 @@ def table2_markdown(trials: Sequence[dict], *, horizon: float | None = None,
         s = st[algo]
         g = s["best_gains"]
         lines.append(
-            f"| {ALGO_LABEL[algo]} | {s['best_trial']} | {g['kp']:.4f} | {g['kd']:.4f} "
-            f"| {g['ki']:.4f} | {s['diverged_total']} | {s['wall_time_s_total']:.1f} "
+            # full precision (repr): tuned gains can sit on a cliff of the cost, where rounding
+            # to a few digits changes CF by an order of magnitude
+            f"| {ALGO_LABEL[algo]} | {s['best_trial']} | {g['kp']!r} | {g['kd']!r} "
+            f"| {g['ki']!r} | {s['diverged_total']} | {s['wall_time_s_total']:.1f} "
             f"| {s['wall_time_s_mean']:.2f} | {_f(s['evals_per_s'], '.1f')} |")
     lines.append("")
     return "\n".join(lines)
@@ -175,7 +177,7 @@ def gains_figure(trials: Sequence[dict], path: Path) -> Path:
             continue
         shown.append(f"{ALGO_LABEL[algo]} trial {t['trial']} (CF {t['best_cf']:.4g})")
         h = np.asarray(t["history_gains"], dtype=float)
-        for j, name in enumerate(("kp", "kd", "ki")):
+        for j in range(3):  # kp, kd, ki
             axes[j].plot(np.arange(h.shape[0]), h[:, j], color=ALGO_COLOR[algo], ls=ls,
                          label=f"{ALGO_LABEL[algo]} best trial {t['trial']}")
     for j, name in enumerate(("kp", "kd", "ki")):
@@ -230,6 +232,7 @@ def write_reports(doc: dict, out: Path) -> list[Path]:
     paths.append(convergence_figure(trials, out / "fig7_convergence.png"))
     paths.append(gains_figure(trials, out / "fig8_gains.png"))
     main = best_trial(trials, "pso") or best_trial(trials, "ga")
+    assert main is not None  # at least one finished trial (checked above)
     p = out / "best_gains.yaml"
     atomic_write_text(p, best_gains_yaml(main, horizon=horizon, study_seed=seed, command=command))
     paths.append(p)
