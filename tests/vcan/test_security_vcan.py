@@ -3,7 +3,7 @@
 (CAN FD frames on a vcan0 with MTU 72), in a subprocess pytest run of that module.
 
 Only the authenticated mode runs here; the main suite runs both modes on udp_multicast.
-In the emulated QEMU guest (the tier's default, 600 s hard limit for the whole tier) this
+In the emulated QEMU guest (the tier has one hard time limit for everything) this
 run does not fit: there it runs only with FJR_VCAN_SECURITY=1 (and a larger
 FJR_VCAN_TIMEOUT), otherwise it says so in the tier's summary and is skipped; on a host
 with a real vcan0 it always runs."""
@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parents[2]
 def test_attacks_with_a_key_on_vcan0(vcan_channel, run_proc, time_scale, vcan_report, tmp_path):
     if os.environ.get("FJR_VCAN_GUEST") == "1" and os.environ.get("FJR_VCAN_SECURITY") != "1":
         vcan_report("security (issue 13) on vcan0: NOT RUN in the emulated guest (too slow for the "
-                    "tier's 600 s); FJR_VCAN_SECURITY=1 FJR_VCAN_TIMEOUT=3600 make test-vcan runs it")
+                    "tier's time limit); FJR_VCAN_SECURITY=1 FJR_VCAN_TIMEOUT=3600 make test-vcan runs it")
         pytest.skip("attack tests on vcan0 need FJR_VCAN_SECURITY=1 in the emulated guest")
     env = dict(os.environ, FJR_TEST_BUS="socketcan", FJR_TEST_CHANNEL=vcan_channel,
                FJR_TIMEOUT_SCALE=str(max(1.0, time_scale)))
