@@ -107,7 +107,9 @@ def test_emulator_watchdog_lockstep_latches_until_reenable(procs, hil_bus, tmp_p
     assert emu.wait(30) == 0, emu.stderr()
 
     cols, tr = emu.trace()
-    row = {int(r[cols.index("step")]): r for r in tr}
+    row = {}
+    for r in tr:  # the first row of each step (a stop may record the last step again, at 0 V)
+        row.setdefault(int(r[cols.index("step")]), r)
     uu = lambda s: (row[s][cols.index("u1")], row[s][cols.index("u2")])  # noqa: E731
     lat = lambda s: int(row[s][cols.index("latched")])  # noqa: E731
     for s in (1, 5, 6, 7):
