@@ -569,3 +569,52 @@ def test_invalid_arguments():
         minimize_ga(sphere, BOX3, crossover="uniform")
     with pytest.raises(TypeError):
         minimize_pso(sphere, BOX3, rng="seed")
+
+
+def test_reflect_in_a_box_off_zero():
+    """The reflect rule folds about the walls of any box (not only one starting at 0)."""
+    lb, ub = np.array([2.0]), np.array([12.0])
+    for x0, v0, want_x, want_v in ((14.0, 5.0, 10.0, -5.0), (-1.0, -4.0, 5.0, 4.0), (25.0, 30.0, 5.0, 30.0),
+                                   (2.0, 1.0, 2.0, 1.0), (12.0, 1.0, 12.0, 1.0)):
+        x, v = _apply_boundary(np.array([[x0]]), np.array([[v0]]), lb, ub, "reflect")
+        assert (x[0, 0], v[0, 0]) == (want_x, want_v), x0
+
+
+@pytest.mark.parametrize("rule", BOUNDARY_RULES)
+def test_positions_on_the_walls_are_untouched(rule):
+    """A component exactly on a wall is inside the closed box: position and velocity stay."""
+    lb, ub = np.array([-5.0, 0.0]), np.array([5.0, 20.0])
+    x0 = np.array([[-5.0, 20.0], [5.0, 0.0]])
+    v0 = np.array([[1.5, -2.0], [3.0, 4.0]])
+    x, v = _apply_boundary(x0.copy(), v0.copy(), lb, ub, rule)
+    np.testing.assert_array_equal(x, x0)
+    np.testing.assert_array_equal(v, v0)
+
+
+def test_ga_tournament_winners_are_the_best_drawn_and_any_index_can_win():
+    from fjr_rt.tuning.ga import _tournament
+
+    costs = np.arange(10.0)
+    gen = np.random.default_rng(5)
+    wins = _tournament(gen, costs, 2000, 3)
+    counts = np.bincount(wins, minlength=10)
+    assert counts[0] > 400 and counts[-1] < 20  # P(best wins) = 0.271, P(worst wins) = 0.001 (k = 3)
+    assert np.all(np.diff(counts[:7]) < 0)  # lower cost, more wins
+    one = _tournament(np.random.default_rng(6), costs, 5000, 1)  # k = 1: uniform, every index
+    assert set(one.tolist()) == set(range(10))
+
+
+def test_sbx_crosses_about_half_of_the_variables():
+    """SBX (var_prob 0.5): in a crossed pair each variable takes part with probability 1/2."""
+    from fjr_rt.tuning.ga import _sbx
+
+    gen = np.random.default_rng(8)
+    n, d = 4000, 3
+    lb, ub = np.full(d, -5.0), np.full(d, 5.0)
+    p1, p2 = gen.uniform(-4, 4, (n, d)), gen.uniform(-4, 4, (n, d))
+    c1, c2 = _sbx(gen, p1, p2, lb, ub, 15.0, 1.0)
+    changed = np.mean((c1 != p1) & (c1 != p2))
+    assert 0.45 < changed < 0.55
+    assert np.all((c1 >= lb) & (c1 <= ub) & (c2 >= lb) & (c2 <= ub))
+    kept = np.mean((c1 == p1) | (c1 == p2))
+    assert 0.45 < kept < 0.55

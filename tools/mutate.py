@@ -56,14 +56,16 @@ TARGETS = (
            ("voltage_pulse", "motor_voltage", "derivatives"),
            ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or voltage_saturation_and_pulse")),
     Target("E2E check", "fjr_rt/protocol/e2e.py", (), ("tests/test_protocol_e2e.py",)),
-    Target("codec", "fjr_rt/protocol/codec.py", (),
-           ("tests/test_protocol_codec.py", "-k", "not speed_smoke and not random_physical")),
+    Target("codec", "fjr_rt/protocol/codec.py", ("_raw_bounds", "_layout", "to_physical", "is_integer", "mask"),
+           ("tests/test_protocol_codec.py", "-k", "equals_cantools or raw_bounds or clamps or out_of_range "
+            "or bit_identical or rows_match")),
     Target("PSO operators", "fjr_rt/tuning/pso.py", ("_apply_boundary", "inertia_weight", "acceleration_coefficients"),
            ("tests/test_optimizers.py", "-k", "boundary or inertia or acceleration or schedule or reference_implementation "
-            "or reflect or never_leave")),
+            "or reflect or never_leave or on_the_walls")),
     Target("GA operators", "fjr_rt/tuning/ga.py",
            ("_tournament", "_sbx", "_blend", "_polynomial_mutation", "_gaussian_mutation"),
-           ("tests/test_optimizers.py", "-k", "ga")),
+           ("tests/test_optimizers.py", "-k",
+            "ga_next or ga_positions or ga_other or ga_sphere or same_seed or ga_tournament or sbx")),
 )
 
 #: (module path, source line, description) -> why the mutant cannot change behaviour
