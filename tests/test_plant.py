@@ -191,3 +191,41 @@ def test_kernel_voltage_saturation_and_pulse():
     np.testing.assert_array_equal(out, [5.0, 3.0])
     motor_voltage(1.5, np.array([1.0, -1.0]), p, out)  # between pulses
     np.testing.assert_array_equal(out, [1.0, -1.0])
+
+
+@pytest.mark.parametrize("amplitude", [1.0, -2.5])
+def test_kernel_voltage_pulse_edges(amplitude):
+    """High on [delay + k period, delay + k period + width period): at the rising edge, not at
+    the falling one, never before the first delay (also when the phase before it would fall in
+    a pulse), and a unit amplitude is a pulse like any other."""
+    from plant_emulator.dynamics import voltage_pulse
+    from plant_emulator.params import PlantParams, VoltagePulse
+
+    p = pack_plant(PlantParams(voltage_pulse=VoltagePulse(amplitude=amplitude, period=1.0, delay=1.0, width=0.5)))
+    for t, want in ((0.0, 0.0), (0.2, 0.0), (0.99, 0.0), (1.0, amplitude), (1.25, amplitude), (1.5, 0.0),
+                    (1.75, 0.0), (2.0, amplitude), (3.49, amplitude), (3.5, 0.0)):
+        assert voltage_pulse(t, p) == want, t
+
+
+@pytest.mark.parametrize("links, cos_amp, sin_amp", [
+    (dict(l1=0.8, l2=1.3, m1=0.7, m2=1.6), (0.0, 0.5), (0.2, 0.0)),  # one zero amplitude each
+    (dict(l1=1.2, l2=0.6, m1=1.1, m2=0.9), (0.0, 0.0), (0.0, 2.0)),
+])
+def test_kernel_rhs_equals_reference_rhs_other_plants(nominal_plant, links, cos_amp, sin_amp):
+    """As above on arms with other link lengths and masses (not 1 m, not 1 kg: a product that
+    would only be right for unit values shows) and disturbances with zero amplitudes (the
+    kernel skips the trig calls only when all four are zero)."""
+    rng = np.random.default_rng(2)
+    params = replace(nominal_plant, links=replace(nominal_plant.links, **links),
+                     tau_d=replace(nominal_plant.tau_d, cos_amplitude=cos_amp, sin_amplitude=sin_amp))
+    p = pack_plant(params)
+    dx = np.empty(N_STATES)
+    um = np.empty(2)
+    for _ in range(100):
+        x = rng.normal(size=N_STATES) * np.array([2, 2, 3, 3, 200, 200, 300, 300, 20, 20])
+        u = rng.uniform(-30, 30, size=2)
+        t = rng.uniform(0.1, 20)
+        motor_voltage(t, u, p, um)
+        derivatives(t, x, um, p, dx)
+        ref = make_rhs(params, lambda _t, _u=u: _u)(t, x)
+        np.testing.assert_allclose(dx, ref, rtol=1e-10, atol=1e-9 * np.abs(ref).max())

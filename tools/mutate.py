@@ -78,6 +78,16 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
     ("fjr_rt/fuzzy.py", "if x <= 0.0:", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = 0)",
     ("fjr_rt/fuzzy.py", "if x <= 0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
     ("fjr_rt/fuzzy.py", "if x <= 1.0:", "<= -> <"): _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
+    ("plant_emulator/dynamics.py", "if u > umax:", "> -> >="): "at u == umax both branches give umax",
+    ("plant_emulator/dynamics.py", "elif u < -umax:", "< -> <="): "at u == -umax both branches give -umax",
+    ("fjr_rt/protocol/codec.py", "while lo * scale + offset < minimum:", "< -> <="):
+        "one step too far up is walked back by the next loop (down to the smallest raw value inside)",
+    ("fjr_rt/protocol/codec.py", "while hi * scale + offset > maximum:", "> -> >="):
+        "one step too far down is walked back by the next loop (up to the largest raw value inside)",
+    ("fjr_rt/tuning/pso.py", "out = (x < lb) | (x > ub)  # components on or inside the walls are untouched", "< -> <="):
+        "reflect of a component on the lower wall: k = 0, y = 0, so x stays lb and v is kept",
+    ("fjr_rt/tuning/ga.py", "do_pair = gen.random(n) < prob", "< -> <="):
+        "differs only when a uniform draw equals prob exactly (probability 2^-53 per pair)",
 }
 
 
