@@ -1,6 +1,6 @@
 """Every control law (afc, cascade_pd, fbl) and both derivative low-pass filters against an
 independent step-by-step implementation written from the docstrings of fjr_rt.controller
-(SYSTEM.md §3 and law (12)), over a random input sequence: a sign, a coefficient or a state
+(docs/model.md, law (12)), over a random input sequence: a sign, a coefficient or a state
 update changed anywhere in the compiled step makes u, e, de or theta_md differ."""
 from __future__ import annotations
 
