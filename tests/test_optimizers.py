@@ -618,3 +618,6 @@ def test_sbx_crosses_about_half_of_the_variables():
     assert np.all((c1 >= lb) & (c1 <= ub) & (c2 >= lb) & (c2 <= ub))
     kept = np.mean((c1 == p1) | (c1 == p2))
     assert 0.45 < kept < 0.55
+    crossed = (c1 != p1) & (c1 != p2)  # which child gets the upper value: a fair coin
+    upper = np.mean(c1[crossed] > 0.5 * (p1 + p2)[crossed])
+    assert 0.4 < upper < 0.6

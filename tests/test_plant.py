@@ -210,13 +210,22 @@ def test_kernel_voltage_pulse_edges(amplitude):
 @pytest.mark.parametrize("links, cos_amp, sin_amp", [
     (dict(l1=0.8, l2=1.3, m1=0.7, m2=1.6), (0.0, 0.5), (0.2, 0.0)),  # one zero amplitude each
     (dict(l1=1.2, l2=0.6, m1=1.1, m2=0.9), (0.0, 0.0), (0.0, 2.0)),
+    (dict(l1=0.9, l2=1.1, m1=1.3, m2=0.8), (0.0, 0.0), (0.0, 0.0)),  # no disturbance: the skip
+    # one unit amplitude alone, in each of the four places the shortcut tests
+    *[(dict(l1=0.9, l2=1.1, m1=1.3, m2=0.8), (float(i == 0), float(i == 1)), (float(i == 2), float(i == 3)))
+      for i in range(4)],
 ])
 def test_kernel_rhs_equals_reference_rhs_other_plants(nominal_plant, links, cos_amp, sin_amp):
     """As above on arms with other link lengths and masses (not 1 m, not 1 kg: a product that
-    would only be right for unit values shows) and disturbances with zero amplitudes (the
-    kernel skips the trig calls only when all four are zero)."""
+    would only be right for unit values shows), motors that differ per joint (a joint-1 value
+    read for joint 2 shows) and disturbances with zero amplitudes (the kernel skips the trig
+    calls only when all four are zero)."""
     rng = np.random.default_rng(2)
-    params = replace(nominal_plant, links=replace(nominal_plant.links, **links),
+    m = nominal_plant.motor
+    motor = replace(m, **{n: (getattr(m, n)[0], getattr(m, n)[1] * f) for n, f in
+                          (("R", 1.3), ("Kb", 0.8), ("L", 1.5), ("J", 0.7), ("B", 2.0), ("r", 1.2),
+                           ("K", 0.6), ("Km", 1.1))})
+    params = replace(nominal_plant, motor=motor, links=replace(nominal_plant.links, **links),
                      tau_d=replace(nominal_plant.tau_d, cos_amplitude=cos_amp, sin_amplitude=sin_amp))
     p = pack_plant(params)
     dx = np.empty(N_STATES)

@@ -88,6 +88,10 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
         "reflect of a component on the lower wall: k = 0, y = 0, so x stays lb and v is kept",
     ("fjr_rt/tuning/ga.py", "do_pair = gen.random(n) < prob", "< -> <="):
         "differs only when a uniform draw equals prob exactly (probability 2^-53 per pair)",
+    ("fjr_rt/tuning/ga.py", "do_var = gen.random((n, d)) < var_prob", "< -> <="):
+        "differs only when a uniform draw equals var_prob exactly (probability 2^-53)",
+    ("fjr_rt/tuning/ga.py", "swap = gen.random((n, d)) < 0.5", "< -> <="):
+        "differs only when a uniform draw is exactly 0.5 (probability 2^-53)",
 }
 
 
