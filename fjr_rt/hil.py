@@ -9,13 +9,19 @@ import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+import signal
+import threading
+import time
 from signal import SIGTERM
 from collections.abc import Sequence
 
 import numpy as np
 
-from .pair import Pair, PairBus, default_bus
+from .pair import JOIN_DELAY, Pair, PairBus, default_bus
 from .runtime.recorder import read_trace
+
+#: What fjr-hil forwards to both processes (and exits 128 + the signal number on).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 __all__ = ["HilResult", "compare_with_offline", "default_bus_args", "read_trace", "run_hil"]
 
@@ -29,10 +35,11 @@ class HilResult:
     controller: dict = field(default_factory=dict)
     emulator: dict = field(default_factory=dict)
     auth: bool = False  # the pair authenticated its frames with an ephemeral key
+    stop_signal: int | None = None  # SIGINT/SIGTERM/SIGHUP forwarded to both (the run was stopped)
 
     @property
     def ok(self) -> bool:
-        return self.controller_status == 0 and self.emulator_status == 0
+        return self.controller_status == 0 and self.emulator_status == 0 and self.stop_signal is None
 
 
 def default_bus_args() -> list[str]:
@@ -49,6 +56,8 @@ def run_hil(case: int = 1, mode: str = "lockstep", out: str | Path | None = None
 
     ``extra_args`` go to both processes; the controller runs ``duration`` s (default: the
     config's). Past ``timeout`` (default 60 s + 20 x the duration) the controller is stopped.
+    SIGINT, SIGTERM and SIGHUP (in the main thread) are forwarded to both processes, which stop
+    cleanly; both are waited for as usual and ``stop_signal`` says which signal it was.
     ``auth``: an ephemeral key for this pair only (a 0600 file in a private temporary
     directory, removed afterwards); every frame is authenticated (CAN FD)."""
     keydir = tempfile.mkdtemp(prefix="fjr-key-") if auth else None
@@ -75,17 +84,34 @@ def _run_pair(case, mode, out, duration, bus, extra_args, controller_args, emula
     pair = Pair(out, bus, mode=mode, case=case, args=extra_args,
                 controller_args=[*(["--duration", str(duration)] if duration else []), *controller_args],
                 emulator_args=emulator_args, output="devnull" if quiet else "inherit")
+    stop: list[int] = []
+
+    def forward(signum, _frame) -> None:
+        if not stop:
+            stop.append(signum)
+        pair.signal_all(signum)
+
+    saved = {}
+    if threading.current_thread() is threading.main_thread():
+        saved = {sig: signal.signal(sig, forward) for sig in STOP_SIGNALS}
     try:
-        pair.start_both()
+        pair.start("emulator")
+        time.sleep(JOIN_DELAY)
+        if not stop:  # a stop signal while the emulator was joining: no controller
+            pair.start("controller")
         status = pair.finish(timeout or (60.0 + 20.0 * (duration or 20.0)))
-    except BaseException:  # Ctrl-C or SIGTERM: stop both the way a user would (their records close)
+    except BaseException:  # anything else: stop both the way a user would (their records close)
         for p in pair.alive():
             p.stop(SIGTERM)
         raise
     finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
         pair.cleanup()
-    return HilResult(out, pair.bus.args, status["controller"], status["emulator"],
-                     pair.procs["controller"].summary(), pair.procs["emulator"].summary())
+    ctl = pair.procs.get("controller")
+    return HilResult(out, pair.bus.args, status.get("controller", -stop[0] if stop else -1), status["emulator"],
+                     ctl.summary() if ctl else {}, pair.procs["emulator"].summary(),
+                     stop_signal=stop[0] if stop else None)
 
 
 def compare_with_offline(out: str | Path, trace) -> tuple[int, float, float, float]:

@@ -46,7 +46,12 @@ def test_duplicates_never_applied_lockstep(tmp_path, offline_case1):
     f = res.controller["faults"]
     assert f["tx"]["duplicated"] > 0 and f["rx"]["duplicated"] > 0
     assert res.emulator["frames_received"]["counts"]["REPEATED"] == f["tx"]["duplicated"]
-    assert res.controller["frames_received"]["counts"]["REPEATED"] == f["rx"]["duplicated"]
+    # a duplicate made while the start-up backlog was being discarded is never classified
+    backlog = sum(e.get("frames", 0) for e in events(res.out / "controller") if e["event"] == "rx_backlog_discarded")
+    rep = res.controller["frames_received"]["counts"]["REPEATED"]
+    assert f["rx"]["duplicated"] - backlog <= rep <= f["rx"]["duplicated"], (rep, f["rx"], backlog)
+    classified = sum(res.controller["frames_received"]["counts"].values())
+    assert classified == f["rx"]["frames"] + f["rx"]["duplicated"] - backlog  # every other frame counted
     n, dth, du, dTh = compare_with_offline(res.out, offline_case1)
     assert n >= 300 and dth == du == dTh == 0.0
 

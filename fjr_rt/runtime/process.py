@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 from ..front import EXIT_CONFIG, Parser, check_out_dir, internal_error, ranged
 from ..config import ConfigError, check_number, check_run_length, load_config
+from ..protocol import Protocol
 from ..protocol.busload import bus_load
 from .busio import add_bus_arguments, bus_config, describe, open_bus
 from .controller_node import TRACE_COLUMNS as CONTROLLER_COLUMNS
 from .controller_node import ControllerNode
 from .emulator_node import TRACE_COLUMNS as EMULATOR_COLUMNS
 from .emulator_node import EmulatorNode
+from .guard import GuardedBus
 from .options import runtime_options
 from .recorder import RunRecorder
 from .timing import setup_realtime
@@ -53,7 +56,7 @@ def build_parser(prog: str, role: str) -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=ranged("(0, 1e5]"), metavar="S",
                     help="run length, s, in (0, 1e5] and at most 5 368 709 control periods "
                          "(controller default: the config's simulation.duration; "
-                         "emulator default: until SIGINT/SIGTERM)")
+                         "emulator default: until SIGINT/SIGTERM/SIGHUP)")
     ap.add_argument("--out", help=f"run directory (default runs/{role}-<time>)")
     ap.add_argument("--cpu", type=ranged(f"[0, {max(os.cpu_count() or 1, 1) - 1}]", integer=True),
                     help="pin to this CPU (real-time mode), 0 .. cores - 1")
@@ -83,7 +86,30 @@ BUS_HINT = ("no SocketCAN here? use python-can's udp_multicast on both processes
             "-i udp_multicast -c 239.255.0.1 --bus-kwargs port=43113, or fjr-hil, which picks a bus")
 
 
+class _StoppedEarly(BaseException):
+    """A stop signal before the node's own handlers were installed (start-up, compiling)."""
+
+
+def _stop_early(signum, _frame) -> None:
+    raise _StoppedEarly(signum)
+
+
 def run_process(role: str, argv: list[str] | None = None) -> int:
+    """The process: SIGINT/SIGTERM/SIGHUP before the node runs end it at once, in one line
+    (exit 128 + signal number, no traceback); from then on the node stops cleanly on them."""
+    from .node import STOP_SIGNALS
+
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _stop_early)
+    try:
+        return _run_process(role, argv)
+    except _StoppedEarly as exc:
+        signum = exc.args[0]
+        print(f"fjr-{role}: stopped by {signal.Signals(signum).name} during start-up", file=sys.stderr)
+        return 128 + signum
+
+
+def _run_process(role: str, argv: list[str] | None = None) -> int:
     prog = f"fjr-{role}"
     args = build_parser(prog, role).parse_args(argv)
     bus = None
@@ -118,9 +144,11 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
             spec = parse_fault_spec(",".join(fault_specs))
         check_out_dir(out)
         try:
-            bus = open_bus(bcfg)
+            bus = open_bus(bcfg, Protocol().by_id)
         except ConfigError as exc:
             raise ConfigError(f"{exc}; {BUS_HINT}" if bcfg.get("interface") == "socketcan" else str(exc)) from None
+        # innermost: kernel filters / pre-decode ID filter, interface rejects, echo matching
+        bus = GuardedBus(bus, Protocol().by_id)
         if fault_specs:
             from ..faults import FaultInjectingBus
 
@@ -135,7 +163,17 @@ def run_process(role: str, argv: list[str] | None = None) -> int:
         rec = RunRecorder(out, _columns(role), channel=str(bcfg.get("channel", "can0")))
         rec.event("config", bus=describe(bcfg), case=args.case, mode=args.mode, pid=os.getpid())
         node_class = ControllerNode if role == "controller" else EmulatorNode
-        node = node_class(bus, rec, cfg, opts, args.mode, args.duration)
+        try:
+            node = node_class(bus, rec, cfg, opts, args.mode, args.duration)
+        except _StoppedEarly as exc:  # stopped while compiling: nothing was driven; say so
+            name = signal.Signals(exc.args[0]).name
+            rec.write_summary({"role": role, "mode": args.mode, "state": "boot", "stop_signal": name,
+                               "frames_sent_total": 0,
+                               **({"drive_at_stop": {"u": [0.0, 0.0], "enabled": False, "latched": False}}
+                                  if role == "emulator" else {})})
+            rec.event("stop", state="boot", signal=name)
+            rec.close()
+            raise
         if key is not None:
             node.enable_auth(key)
             del key

@@ -2,7 +2,7 @@
 # The SocketCAN test tier (`make test-vcan`): pytest tests/vcan on a real vcan0.
 #
 #  - If vcan0 is usable on this host (a Linux box where
-#      sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set up vcan0
+#      sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set vcan0 mtu 72; sudo ip link set up vcan0
 #    was run), the tier runs directly here.
 #  - Otherwise it prepares (cached) and boots a QEMU guest that has vcan0 and
 #    runs the tier there, with this checkout and its .venv seen through 9p.
@@ -10,7 +10,7 @@
 # Exit status = the tier's status.  Extra arguments go to pytest.
 # Env: FJR_PYTHON (default .venv/bin/python of the checkout),
 #      FJR_VCAN_FORCE_GUEST=1 (use the guest even if the host has vcan0),
-#      FJR_VCAN_TIMEOUT (guest hard timeout, s, default 600), and the FJR_VCAN_*
+#      FJR_VCAN_TIMEOUT (guest hard timeout, s, default 1800), and the FJR_VCAN_*
 #      variables of tools/vcan/run_in_guest.sh and prepare_guest.sh.
 set -euo pipefail
 
@@ -46,7 +46,7 @@ fi
 
 if [ "$(uname -s)" != Linux ] || [ "$(id -u)" != 0 ]; then
     echo "test_vcan: $CHANNEL is not usable here and the QEMU guest needs root on Linux." >&2
-    echo "  On a Linux box: sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set up vcan0" >&2
+    echo "  On a Linux box: sudo modprobe vcan; sudo ip link add dev vcan0 type vcan; sudo ip link set vcan0 mtu 72; sudo ip link set up vcan0" >&2
     exit 2
 fi
 
