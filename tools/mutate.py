@@ -56,14 +56,16 @@ TARGETS = (
            ("voltage_pulse", "motor_voltage", "derivatives"),
            ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or voltage_saturation_and_pulse")),
     Target("E2E check", "fjr_rt/protocol/e2e.py", (), ("tests/test_protocol_e2e.py",)),
-    Target("codec", "fjr_rt/protocol/codec.py", (),
-           ("tests/test_protocol_codec.py", "-k", "not speed_smoke and not random_physical")),
+    Target("codec", "fjr_rt/protocol/codec.py", ("_raw_bounds", "_layout", "to_physical", "is_integer", "mask"),
+           ("tests/test_protocol_codec.py", "-k", "equals_cantools or raw_bounds or clamps or out_of_range "
+            "or bit_identical or rows_match")),
     Target("PSO operators", "fjr_rt/tuning/pso.py", ("_apply_boundary", "inertia_weight", "acceleration_coefficients"),
            ("tests/test_optimizers.py", "-k", "boundary or inertia or acceleration or schedule or reference_implementation "
-            "or reflect or never_leave")),
+            "or reflect or never_leave or on_the_walls")),
     Target("GA operators", "fjr_rt/tuning/ga.py",
            ("_tournament", "_sbx", "_blend", "_polynomial_mutation", "_gaussian_mutation"),
-           ("tests/test_optimizers.py", "-k", "ga")),
+           ("tests/test_optimizers.py", "-k",
+            "ga_next or ga_positions or ga_other or ga_sphere or same_seed or ga_tournament or sbx")),
 )
 
 #: (module path, source line, description) -> why the mutant cannot change behaviour
@@ -76,6 +78,20 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
     ("fjr_rt/fuzzy.py", "if x <= 0.0:", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = 0)",
     ("fjr_rt/fuzzy.py", "if x <= 0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
     ("fjr_rt/fuzzy.py", "if x <= 1.0:", "<= -> <"): _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
+    ("plant_emulator/dynamics.py", "if u > umax:", "> -> >="): "at u == umax both branches give umax",
+    ("plant_emulator/dynamics.py", "elif u < -umax:", "< -> <="): "at u == -umax both branches give -umax",
+    ("fjr_rt/protocol/codec.py", "while lo * scale + offset < minimum:", "< -> <="):
+        "one step too far up is walked back by the next loop (down to the smallest raw value inside)",
+    ("fjr_rt/protocol/codec.py", "while hi * scale + offset > maximum:", "> -> >="):
+        "one step too far down is walked back by the next loop (up to the largest raw value inside)",
+    ("fjr_rt/tuning/pso.py", "out = (x < lb) | (x > ub)  # components on or inside the walls are untouched", "< -> <="):
+        "reflect of a component on the lower wall: k = 0, y = 0, so x stays lb and v is kept",
+    ("fjr_rt/tuning/ga.py", "do_pair = gen.random(n) < prob", "< -> <="):
+        "differs only when a uniform draw equals prob exactly (probability 2^-53 per pair)",
+    ("fjr_rt/tuning/ga.py", "do_var = gen.random((n, d)) < var_prob", "< -> <="):
+        "differs only when a uniform draw equals var_prob exactly (probability 2^-53)",
+    ("fjr_rt/tuning/ga.py", "swap = gen.random((n, d)) < 0.5", "< -> <="):
+        "differs only when a uniform draw is exactly 0.5 (probability 2^-53)",
 }
 
 
