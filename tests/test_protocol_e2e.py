@@ -264,3 +264,60 @@ def test_protocol_counter_rolls_over_0_to_14(proto):
     assert fast(0, 0, 0, 0, 0)[1] & 15 == 32 % 15  # shares the counter
     m = tx.message_factory(FB_ENC1)(0.5, 1.0)
     assert m.arbitration_id == 0x181 and not m.is_extended_id and m.dlc == 8
+
+
+# -- session seeds, the fresh statuses, the counter checker's limits (mutation survivors) -------
+from fjr_rt.protocol.e2e import COUNTER_MODULO, data_id_crc_seed, session_crc_seed  # noqa: E402
+
+
+def _session_seed_by_hand(data_id: int, nc: int, ne: int) -> int:
+    """The CRC state after data-ID low, data-ID high, the controller's and the emulator's 32-bit
+    nonces (little-endian), bit by bit; the next value when it equals the unbound seed."""
+    base = crc8_bitwise(bytes((data_id & 0xFF, data_id >> 8)))
+    seed = crc8_bitwise(nc.to_bytes(4, "little") + ne.to_bytes(4, "little"), base)
+    return (base + 1) & 0xFF if seed == base else seed
+
+
+@pytest.mark.parametrize("data_id", [0x201, 0x181, 0x183])
+def test_session_seed_is_the_crc_state_after_both_nonces(data_id):
+    for nc, ne in [(0, 0), (1, 2), (0xDEADBEEF, 0x01234567), (0xFFFFFFFF, 0x80000000)]:
+        assert session_crc_seed(data_id, nc, ne) == _session_seed_by_hand(data_id, nc, ne)
+
+
+def test_session_seed_never_equals_the_unbound_seed():
+    data_id = 0x201
+    base = data_id_crc_seed(data_id)
+    collisions = [ne for ne in range(4000)
+                  if crc8_bitwise((7).to_bytes(4, "little") + ne.to_bytes(4, "little"), base) == base]
+    assert collisions, "no nonce pair whose plain CRC state equals the unbound seed in the range"
+    for ne in collisions + list(range(50)):
+        seed = session_crc_seed(data_id, 7, ne)
+        assert seed != base and seed == _session_seed_by_hand(data_id, 7, ne)
+
+
+def test_only_ok_and_ok_some_lost_are_fresh():
+    assert {s for s in FrameStatus if s.fresh} == {S.OK, S.OK_SOME_LOST}
+
+
+def test_counter_checker_max_delta_range():
+    for bad in (0, COUNTER_MODULO, -1):
+        with pytest.raises(ValueError, match=r"1\.\.14"):
+            CounterChecker(bad)
+    for good in (1, COUNTER_MODULO - 1):
+        assert CounterChecker(good).max_delta == good
+
+
+@pytest.mark.parametrize("max_delta", [2, 3, 5])
+def test_counter_checker_resynchronizes_on_a_candidate(max_delta):
+    """After a jump beyond max_delta the new counter is a candidate: its successor is OK,
+    one within max_delta of it is OK_SOME_LOST with the gap counted as lost, a repeat of it
+    or one too far is WRONG_SEQUENCE again."""
+    for d, expect, lost in [(1, S.OK, 0), (max_delta, S.OK_SOME_LOST, max_delta - 1),
+                            (2, S.OK_SOME_LOST, 1), (0, S.WRONG_SEQUENCE, 0),
+                            (max_delta + 1, S.WRONG_SEQUENCE, 0)]:
+        c = CounterChecker(max_delta)
+        assert c.check(0) is S.OK
+        jump = max_delta + 3  # beyond max_delta from 0
+        assert c.check(jump) is S.WRONG_SEQUENCE and c.lost == 0
+        assert c.check((jump + d) % COUNTER_MODULO) is expect, (max_delta, d)
+        assert c.lost == lost, (max_delta, d)

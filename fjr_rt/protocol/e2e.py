@@ -99,8 +99,8 @@ def session_crc_seed(data_id: int, nonce_controller: int, nonce_emulator: int) -
     (or, with probability 255/256 per message, for another one) never passes."""
     base = data_id_crc_seed(data_id)
     seed = crc8(nonce_controller.to_bytes(4, "little") + nonce_emulator.to_bytes(4, "little"), base)
-    while seed == base:  # 1 in 256: step on deterministically (both ends do the same)
-        seed = crc8(b"\x00", seed)
+    if seed == base:  # 1 in 256: move off it deterministically (both ends do the same)
+        seed = (base + 1) & 0xFF
     return seed
 
 
