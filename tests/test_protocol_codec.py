@@ -216,3 +216,80 @@ def test_raw_bounds_against_brute_force():
                 (signed, length, scale, offset, minimum, maximum)
             checked += 1
     assert checked > 2000
+
+
+def _synthetic_signal(signed, length, scale, offset, minimum, maximum, unit=None):
+    from cantools.database.can import Signal
+    from cantools.database.conversion import BaseConversion
+    return Signal("s", 0, length, "little_endian", signed, conversion=BaseConversion.factory(scale, offset),
+                  minimum=minimum, maximum=maximum, unit=unit)
+
+
+def test_layout_raw_bounds_and_physical_values_equal_cantools():
+    """_layout of synthetic cantools signals (signed and unsigned, 1..10 bits, scales and offsets
+    that are not powers of ten, limits absent, on the grid, off it, equal, beyond the bits) against
+    an independent computation: the bit range from the length, absent limits defaulting to the
+    physical value of the bit range's ends, raw_min/raw_max by enumeration, to_physical equal to
+    cantools' own raw_to_scaled (value, type and bit pattern), the unit carried over."""
+    from fjr_rt.protocol.codec import _layout
+
+    rng = np.random.default_rng(11)
+    checked = empty = single = 0
+    for k in range(3000):
+        signed, length = bool(rng.integers(2)), int(rng.integers(1, 11))
+        scale, offset = [(1, 0), (1, 1), (1, -3), (0.5, 0), (0.3, -1.5), (2, 0.7), (0.25, 3), (1, 0.5),
+                         (1 / 3, 0), (0.007, -0.2)][int(rng.integers(10))]
+        lo_bits = -(2 ** (length - 1)) if signed else 0
+        hi_bits = 2 ** (length - 1) - 1 if signed else 2 ** length - 1
+
+        def pick():
+            kind = int(rng.integers(4))
+            if kind == 0:
+                return None
+            v = int(rng.integers(lo_bits - 3, hi_bits + 4)) * scale + offset
+            return [v, v + 0.37 * scale, v - 0.21 * scale][kind - 1]
+
+        minimum, maximum = pick(), pick()
+        if minimum is not None and maximum is not None:
+            if k % 5 == 0:
+                maximum = minimum  # a single value (or none)
+            minimum, maximum = min(minimum, maximum), max(minimum, maximum)
+        unit = ["V", "rad", None, ""][k % 4]
+        sig = _synthetic_signal(signed, length, scale, offset, minimum, maximum, unit)
+        lo_phys = lo_bits * scale + offset if minimum is None else minimum
+        hi_phys = hi_bits * scale + offset if maximum is None else maximum
+        grid = [r for r in range(lo_bits, hi_bits + 1) if lo_phys <= r * scale + offset <= hi_phys]
+        if not grid:
+            with pytest.raises(ValueError, match="empty range"):
+                _layout(sig)
+            empty += 1
+            continue
+        lay = _layout(sig)
+        assert (lay.minimum, lay.maximum) == (lo_phys, hi_phys)
+        assert (lay.raw_min, lay.raw_max) == (grid[0], grid[-1]), (signed, length, scale, offset, minimum, maximum)
+        assert lay.unit == (unit or "")
+        assert lay.mask == 2 ** length - 1
+        for r in {grid[0], grid[-1], grid[len(grid) // 2], lo_bits, hi_bits}:
+            ours, ref = lay.to_physical(r), sig.conversion.raw_to_scaled(r)
+            assert type(ours) is type(ref) and ours == ref, (scale, offset, r, ours, ref)
+            assert struct.pack("<d", ours) == struct.pack("<d", ref)
+        single += len(grid) == 1
+        checked += 1
+    assert checked > 1500 and empty > 20 and single > 50, (checked, empty, single)
+
+
+def test_raw_bounds_of_a_large_offset_take_few_steps():
+    """A 32-bit signal whose offset is 10^10 counts: the first guess comes from the division, the
+    loops only correct its rounding (a wrong guess would walk billions of counts)."""
+    from fractions import Fraction
+
+    from fjr_rt.protocol.codec import _raw_bounds
+
+    scale, offset = 2.0 ** -10, 1e7  # r * scale + offset is exact for the raws involved
+    for signed in (False, True):
+        for dmin, dmax in ((3.3, 7.9), (-5.5, 2.25), (0.0, 0.0)):
+            minimum, maximum = offset + dmin, offset + dmax
+            lo = math.ceil((Fraction(minimum) - Fraction(offset)) / Fraction(scale))
+            hi = math.floor((Fraction(maximum) - Fraction(offset)) / Fraction(scale))
+            lo_bits = -(2 ** 31) if signed else 0
+            assert _raw_bounds(signed, 32, scale, offset, minimum, maximum) == (max(lo, lo_bits), hi)

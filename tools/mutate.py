@@ -68,9 +68,14 @@ TARGETS = (
             "ga_next or ga_positions or ga_other or ga_sphere or same_seed or ga_tournament or sbx")),
 )
 
-#: (module path, source line, description) -> why the mutant cannot change behaviour
+#: (module path, source line, description) -> why the mutant cannot change behaviour; a 4th item,
+#: the column (as in the report), names one of several same-looking mutants of a line
 _KNOT = "the two branches agree at the knot, exactly in float64 (the membership is continuous there)"
-EQUIVALENT: dict[tuple[str, str, str], str] = {
+_CLAMP = ("the walk stops one or two counts past the bit range at most, and the return clamps to the "
+          "bit range (max(lo, lo_bits) / min(hi, hi_bits)): the same bounds")
+_WALK_LO = "while (lo - 1) * scale + offset >= minimum and lo - 1 >= lo_bits:"
+_WALK_HI = "while (hi + 1) * scale + offset <= maximum and hi + 1 <= hi_bits:"
+EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/controller.py", "if u > umax:", "> -> >="): "at u == umax both branches return umax",
     ("fjr_rt/controller.py", "if u < -umax:", "< -> <="): "at u == -umax both branches return -umax",
     ("fjr_rt/fuzzy.py", "if x <= -1.0:", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
@@ -84,6 +89,10 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
         "one step too far up is walked back by the next loop (down to the smallest raw value inside)",
     ("fjr_rt/protocol/codec.py", "while hi * scale + offset > maximum:", "> -> >="):
         "one step too far down is walked back by the next loop (up to the largest raw value inside)",
+    ("fjr_rt/protocol/codec.py", _WALK_LO, "- -> +", 51): _CLAMP + " (lo + 1 >= lo_bits)",
+    ("fjr_rt/protocol/codec.py", _WALK_LO, "1 -> 0", 56): _CLAMP + " (lo - 0 >= lo_bits)",
+    ("fjr_rt/protocol/codec.py", _WALK_HI, "+ -> -", 51): _CLAMP + " (hi - 1 <= hi_bits)",
+    ("fjr_rt/protocol/codec.py", _WALK_HI, "1 -> 0", 56): _CLAMP + " (hi + 0 <= hi_bits)",
     ("fjr_rt/tuning/pso.py", "out = (x < lb) | (x > ub)  # components on or inside the walls are untouched", "< -> <="):
         "reflect of a component on the lower wall: k = 0, y = 0, so x stays lb and v is kept",
     ("fjr_rt/tuning/ga.py", "do_pair = gen.random(n) < prob", "< -> <="):
@@ -316,8 +325,9 @@ def main(argv: list[str] | None = None) -> int:
                            lines[node.lineno - 1].strip())
                 key = (target.path, m.source_line, desc)
                 text = mutated_source(tree, action)
-                if key in EQUIVALENT:
-                    m.status, m.reason = "equivalent", EQUIVALENT[key]
+                reason = EQUIVALENT.get((*key, node.col_offset)) or EQUIVALENT.get(key)
+                if reason:
+                    m.status, m.reason = "equivalent", reason
                 elif text == plain:
                     m.status, m.reason = "equivalent", "same source after the mutation"
                 elif not args.list:
