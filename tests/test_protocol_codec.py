@@ -238,7 +238,7 @@ def test_layout_raw_bounds_and_physical_values_equal_cantools():
     for k in range(3000):
         signed, length = bool(rng.integers(2)), int(rng.integers(1, 11))
         scale, offset = [(1, 0), (1, 1), (1, -3), (0.5, 0), (0.3, -1.5), (2, 0.7), (0.25, 3), (1, 0.5),
-                         (1 / 3, 0), (0.007, -0.2)][int(rng.integers(10))]
+                         (1 / 3, 0), (0.007, -0.2), (1.0, 0.0)][int(rng.integers(11))]  # 1.0: int raws too
         lo_bits = -(2 ** (length - 1)) if signed else 0
         hi_bits = 2 ** (length - 1) - 1 if signed else 2 ** length - 1
 
