@@ -1,4 +1,4 @@
-"""The repository is self-contained: nothing points outside it (the old ../shared contract),
+"""The repository is self-contained: nothing points outside it (the old contract outside the repository),
 and every relative link of the README and docs/ names a file that exists."""
 from __future__ import annotations
 
