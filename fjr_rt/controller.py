@@ -74,18 +74,26 @@ def _saturate(u: float, umax: float) -> float:
 
 
 @cached_njit(inline="always")
-def _outer_pid(j, theta_d, theta, cp, st, lane):
-    """PID outer loop on the link angle: desired rotor angle theta_md (rotor rad). Updates st."""
-    ts = cp[C_TS, lane]
-    err = theta_d - theta
+def _filtered_error_rate(j, err, cp, st, lane):
+    """Low-passed backward difference of the outer-loop error E (rad/s; 0 at the first step).
+    Updates the filter state and the previous error in st."""
     if st[j, S_STARTED, lane] == 0.0:
         d_raw = 0.0
     else:
-        d_raw = (err - st[j, S_E_PREV, lane]) / ts
+        d_raw = (err - st[j, S_E_PREV, lane]) / cp[C_TS, lane]
     a = cp[C_ALPHA_OUTER, lane]
     d_err = a * st[j, S_DE_FILT, lane] + (1.0 - a) * d_raw
     st[j, S_DE_FILT, lane] = d_err
     st[j, S_E_PREV, lane] = err
+    return d_err
+
+
+@cached_njit(inline="always")
+def _outer_pid(j, theta_d, theta, cp, st, lane):
+    """PID outer loop on the link angle: desired rotor angle theta_md (rotor rad). Updates st."""
+    ts = cp[C_TS, lane]
+    err = theta_d - theta
+    d_err = _filtered_error_rate(j, err, cp, st, lane)
     st[j, S_INTEGRAL, lane] += ts * err
     return cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * st[j, S_INTEGRAL, lane]
 
@@ -95,14 +103,7 @@ def _outer_ff(j, theta_d, theta, cp, st, lane):
     """afc_ff outer loop: theta_md = (theta_d + kp E + kd dE + ki I) / r_nom, anti-windup on I."""
     ts = cp[C_TS, lane]
     err = theta_d - theta
-    if st[j, S_STARTED, lane] == 0.0:
-        d_raw = 0.0
-    else:
-        d_raw = (err - st[j, S_E_PREV, lane]) / ts
-    a = cp[C_ALPHA_OUTER, lane]
-    d_err = a * st[j, S_DE_FILT, lane] + (1.0 - a) * d_raw
-    st[j, S_DE_FILT, lane] = d_err
-    st[j, S_E_PREV, lane] = err
+    d_err = _filtered_error_rate(j, err, cp, st, lane)
     sat = st[j, S_SAT_DIR, lane]
     # a positive E asks for more rotor angle, i.e. more positive voltage
     if cp[C_ANTI_WINDUP, lane] == 0.0 or sat == 0.0 or sat * err < 0.0:

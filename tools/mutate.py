@@ -46,7 +46,7 @@ class Target:
 
 TARGETS = (
     Target("control laws", "fjr_rt/controller.py",
-           ("_saturate", "_outer_pid", "_inner_error", "controller_step_inplace", "theta_norm",
+           ("_saturate", "_filtered_error_rate", "_outer_pid", "_inner_error", "controller_step_inplace", "theta_norm",
             "lowpass_coefficient", "trajectory"),
            ("tests/test_laws.py", "tests/test_closed_loop.py", "-k",
             "not stiff_reference and not kernel_plant_reproduces")),
