@@ -240,7 +240,8 @@ def _assert_watchdog_held(ctl, periods: int) -> int:
     assert fault["detail"] > last, (fault, last)
     why = fault["why"]
     age_ms = float(why.split(" for ")[1].split(" ms")[0])
-    assert age_ms > periods * TS * 1e3, why
+    # the node faults when the age exceeds the watchdog; its message rounds the age to 0.1 ms
+    assert age_ms >= round(periods * TS * 1e3, 1), why
     return last
 
 
