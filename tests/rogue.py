@@ -79,11 +79,13 @@ class Rogue:
         """Frames sent with the IDs of ``names``."""
         return sum(self.sent_ids.get(self.proto.frame_id(n), 0) for n in names)
 
-    def _pace(self, duration: float, period: float, body) -> int:
+    def _pace(self, duration: float, period: float, body, frames: int | None = None) -> int:
+        """``body(n)`` every ``period`` s for ``duration`` s, or until ``frames`` were sent
+        (a slow machine, e.g. the emulated guest, sends fewer per second: count, not time)."""
         n = 0
         end = time.monotonic() + duration
         nxt = time.monotonic()
-        while time.monotonic() < end:
+        while time.monotonic() < end and (frames is None or n < frames):
             body(n)
             n += 1
             nxt += period
@@ -100,25 +102,26 @@ class Rogue:
         self._send(CMD, counter=c, u1=u[0] if enable else 0.0, u2=u[1] if enable else 0.0,
                    enable1=enable, enable2=enable, cmd_seq=seq)
 
-    def cmd_flood(self, duration: float, sniff: bool = False, period: float = 0.001) -> int:
+    def cmd_flood(self, duration: float, sniff: bool = False, period: float = 0.001,
+                  frames: int | None = None) -> int:
         """Rogue CMD ±37.5 V at 1 kHz, its own counter or the sniffed one + 1."""
-        return self._pace(duration, period, lambda n: self.cmd(sniff=sniff, seq=n & 0x3FFF))
+        return self._pace(duration, period, lambda n: self.cmd(sniff=sniff, seq=n & 0x3FFF), frames)
 
-    def reenable_sequence(self, duration: float) -> int:
+    def reenable_sequence(self, duration: float, frames: int | None = None) -> int:
         """enable = 0 (x3), then enable = 1 at ±37.5 V (both counter styles)."""
         for sniff in (False, True):
             for _ in range(3):
                 self.cmd(enable=0, sniff=sniff)
                 time.sleep(0.001)
-        return self._pace(duration, 0.001, lambda n: self.cmd(sniff=bool(n & 1), seq=n & 0x3FFF))
+        return self._pace(duration, 0.001, lambda n: self.cmd(sniff=bool(n & 1), seq=n & 0x3FFF), frames)
 
-    def spoof_feedback(self, duration: float) -> int:
+    def spoof_feedback(self, duration: float, frames: int | None = None) -> int:
         """FB_ENC1 with theta1 = -2 rad and the sniffed counter + 1, at 1 kHz."""
         def body(_n: int) -> None:
             last = self.sniffed_counter(FB_ENC1)
             self._send(FB_ENC1, counter=0 if last is None else last + 1,
                        theta1=ROGUE_THETA1, theta_m1=ROGUE_THETA1)
-        return self._pace(duration, 0.001, body)
+        return self._pace(duration, 0.001, body, frames)
 
     def spoof_heartbeats(self, repeats: int = 3) -> None:
         """Heartbeats with new nonces for both nodes (state operational, sniffed counter + 1),
@@ -135,13 +138,15 @@ class Rogue:
         """What the rogue heard so far (authentic frames of the pair, and its own)."""
         return list(self.heard)
 
-    def replay(self, frames: list[can.Message], ids: set[int], duration: float) -> int:
-        """Send recorded authentic frames again (same IDs and bytes), paced at 1 kHz."""
+    def replay(self, frames: list[can.Message], ids: set[int], duration: float,
+               count: int | None = None) -> int:
+        """Send recorded authentic frames again (same IDs and bytes), paced at 1 kHz
+        (at most ``count`` of them)."""
         chosen = [m for m in frames if m.arbitration_id in ids]
         if not chosen:
             return 0
         return self._pace(duration, 0.001, lambda n: self._raw(
-            chosen[n % len(chosen)].arbitration_id, bytes(chosen[n % len(chosen)].data)))
+            chosen[n % len(chosen)].arbitration_id, bytes(chosen[n % len(chosen)].data)), count)
 
     def close(self) -> None:
         self._stop.set()

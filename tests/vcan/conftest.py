@@ -318,7 +318,7 @@ def vcan_link(vcan_channel):
         pytest.fail(f"{vcan_channel} not restored after the test: {problem}", pytrace=False)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def vcan_report():
     def add(text: str) -> None:
         _REPORT.append(text)
