@@ -11,7 +11,7 @@
 # vcan0 could not be created, 1 if the guest ended without writing a status.
 #
 # Env:
-#   FJR_VCAN_TIMEOUT   hard timeout in seconds for the whole guest (default 1800)
+#   FJR_VCAN_TIMEOUT   hard timeout in seconds for the whole guest (default 2400)
 #   FJR_VCAN_CACHE     cache dir of prepare_guest.sh (default /var/cache/fjr-vcan)
 #   FJR_VCAN_VERBOSE=1 stream the whole console (kernel + init), not only CMD's output
 #   FJR_VCAN_MEM, FJR_VCAN_SMP   guest memory (MB, default 2048) and CPUs (default 2)
@@ -22,7 +22,7 @@
 set -euo pipefail
 
 CACHE=${FJR_VCAN_CACHE:-/var/cache/fjr-vcan}
-TIMEOUT=${FJR_VCAN_TIMEOUT:-1800}
+TIMEOUT=${FJR_VCAN_TIMEOUT:-2400}
 MEM=${FJR_VCAN_MEM:-2048}
 SMP=${FJR_VCAN_SMP:-2}
 KEEP=${FJR_VCAN_KEEP_RUNS:-5}

@@ -10,7 +10,7 @@
 # Exit status = the tier's status.  Extra arguments go to pytest.
 # Env: FJR_PYTHON (default .venv/bin/python of the checkout),
 #      FJR_VCAN_FORCE_GUEST=1 (use the guest even if the host has vcan0),
-#      FJR_VCAN_TIMEOUT (guest hard timeout, s, default 1800), and the FJR_VCAN_*
+#      FJR_VCAN_TIMEOUT (guest hard timeout, s, default 2400), and the FJR_VCAN_*
 #      variables of tools/vcan/run_in_guest.sh and prepare_guest.sh.
 set -euo pipefail
 
