@@ -178,28 +178,43 @@ def test_spoofed_feedback_never_believed(attacked_pair):
 def test_spoofed_heartbeats_change_nothing(attacked_pair):
     a = attacked_pair
     assert a.ctl.summary()["fault_reason"] is None
-    if a.auth:  # not even believed enough to be logged as a node: dropped, counted, an event
-        for p in (a.emu, a.ctl):
-            assert p.event("foreign_controller", nonce="0d0d0d0d") is None
-            assert p.event("foreign_emulator", nonce="0e0e0e0e") is None
-            assert p.event("auth_failures") is not None and p.summary()["auth"]["failures"] > 0
+    if a.auth:
+        assert_spoofed_heartbeats_dropped(a.emu, a.ctl)
     else:  # without a key the nonce is logged, never acted on
         assert a.emu.event("foreign_controller", nonce="0d0d0d0d") is not None
         assert a.ctl.event("foreign_emulator", nonce="0e0e0e0e") is not None
+        assert_no_peer_restarted_latch(a.emu)
+
+
+def assert_spoofed_heartbeats_dropped(emu, ctl) -> None:
+    """With a key: the rogue's heartbeats were not even believed enough to be logged as a
+    node (dropped, counted, an event), and changed nothing."""
+    for p in (emu, ctl):
+        assert p.event("foreign_controller", nonce="0d0d0d0d") is None, p.out
+        assert p.event("foreign_emulator", nonce="0e0e0e0e") is None, p.out
+        assert p.event("auth_failures") is not None and p.summary()["auth"]["failures"] > 0, p.out
+    assert_no_peer_restarted_latch(emu)
+
+
+def assert_no_peer_restarted_latch(emu) -> None:
     assert not any(e["event"] == "drive_latched" and e.get("reason") == "peer_restarted"
-                   for e in a.emu.events())
+                   for e in emu.events())
 
 
 def test_second_controller_refuses(attacked_pair):
-    a = attacked_pair
-    assert a.second.popen.returncode == 3, a.second.stderr()
-    assert "another controller owns this drive" in a.second.stderr()
-    s = a.second.summary()
+    assert_second_controller_refused(attacked_pair.second, attacked_pair.emu, attacked_pair.ctl)
+
+
+def assert_second_controller_refused(second, emu, ctl) -> None:
+    """It refused (exit 3, FAULT drive_owned, not one CMD) and both sides of the bound pair
+    (``emu``, ``ctl``) logged it."""
+    assert second.popen.returncode == 3, second.stderr()
+    assert "another controller owns this drive" in second.stderr()
+    s = second.summary()
     assert s["fault_reason"] == "drive_owned" and s["frames_sent"].get("CMD", 0) == 0, s
-    # both sides of the bound pair logged it
     nonce = s["session_nonce"]
-    assert a.emu.event("foreign_controller", nonce=nonce) is not None
-    assert a.ctl.event("foreign_controller", nonce=nonce) is not None
+    assert emu.event("foreign_controller", nonce=nonce) is not None
+    assert ctl.event("foreign_controller", nonce=nonce) is not None
 
 
 def test_takeover_after_sigterm_never_applied(attacked_pair):
@@ -297,20 +312,22 @@ def test_no_controller_start_never_starts_the_plant(mode, procs, hil_bus, tmp_pa
 
 def test_key_never_in_a_record(attacked_auth):
     """The key (hex text or raw bytes) appears in no log, trace, event, summary or stderr."""
+    root = attacked_auth.emu.out.parent
+    assert_key_in_no_record(root, root / "auth.key", attacked_auth.emu)
+    assert sum(1 for f in root.rglob("*") if f.is_file()) > 12  # 3 processes x (frames, trace, events, summary) + logs
+
+
+def assert_key_in_no_record(root, key_file, emu) -> None:
+    """No file under ``root`` but ``key_file`` holds the key (raw, hex, HEX); the emulator's
+    'auth' event names the file."""
     from fjr_rt.protocol.secoc import load_key
 
-    root = attacked_auth.emu.out.parent
-    key_file = root / "auth.key"
     key = load_key(key_file)
     needles = [key, key.hex().encode(), key.hex().upper().encode()]
-    checked = 0
     for f in root.rglob("*"):
         if f.is_file() and f != key_file:
-            data = f.read_bytes()
-            checked += 1
-            assert not any(n in data for n in needles), f
-    assert checked >= 12  # 3 processes x (frames, trace, events, summary) + stderr logs
-    assert attacked_auth.emu.event("auth")["key_file"] == str(key_file)
+            assert not any(n in f.read_bytes() for n in needles), f
+    assert emu.event("auth")["key_file"] == str(key_file)
 
 
 @pytest.mark.parametrize("mode", MODES)

@@ -43,7 +43,10 @@ import pytest
 from hil_helpers import auth_overlay, bus_overlay
 from rogue import ROGUE_THETA1, Rogue
 from test_hil_vcan import IN_GUEST, WHERE, Node, no_traceback, wait_until
-from test_security_attacks import CTL_RX, EMU_RX, _applied_rogue_rows, _authentic
+from test_security_attacks import (
+    CTL_RX, EMU_RX, _applied_rogue_rows, _authentic, assert_key_in_no_record,
+    assert_second_controller_refused, assert_spoofed_heartbeats_dropped,
+)
 
 from fjr_rt.pair import Pair, PairBus, socketcan_bus
 from fjr_rt.protocol import CMD, SYNC
@@ -261,23 +264,11 @@ def test_spoofed_feedback_never_believed(campaign):
 def test_spoofed_heartbeats_change_nothing(campaign):
     c = campaign
     assert c.ctl1.summary()["fault_reason"] is None
-    for p in (c.emu, c.ctl1):  # not even believed enough to be logged as a node: dropped, counted
-        assert p.event("foreign_controller", nonce="0d0d0d0d") is None, p.out
-        assert p.event("foreign_emulator", nonce="0e0e0e0e") is None, p.out
-        assert p.event("auth_failures") is not None and p.summary()["auth"]["failures"] > 0, p.out
-    assert not any(e["event"] == "drive_latched" and e.get("reason") == "peer_restarted"
-                   for e in c.emu.events())
+    assert_spoofed_heartbeats_dropped(c.emu, c.ctl1)
 
 
 def test_second_controller_refuses(campaign):
-    c = campaign
-    assert c.second.popen.returncode == 3, c.second.tail()
-    assert "another controller owns this drive" in c.second.stderr()
-    s = c.second.summary()
-    assert s["fault_reason"] == "drive_owned" and s["frames_sent"].get("CMD", 0) == 0, s
-    nonce = s["session_nonce"]  # both sides of the bound pair logged it
-    assert c.emu.event("foreign_controller", nonce=nonce) is not None
-    assert c.ctl1.event("foreign_controller", nonce=nonce) is not None
+    assert_second_controller_refused(campaign.second, campaign.emu, campaign.ctl1)
 
 
 def test_replay_same_session_rejected(campaign):
@@ -344,17 +335,6 @@ def test_every_rogue_frame_rejected_and_no_honest_one(campaign):
 
 def test_key_never_in_a_record(campaign):
     """The key (hex text or raw bytes) appears in no log, trace, event, summary or stderr."""
-    from fjr_rt.protocol.secoc import load_key
-
-    key_file = campaign.root / "auth.key"
-    key = load_key(key_file)
-    needles = [key, key.hex().encode(), key.hex().upper().encode()]
-    checked = 0
-    for f in campaign.root.rglob("*"):
-        if f.is_file() and f != key_file:
-            data = f.read_bytes()
-            checked += 1
-            assert not any(x in data for x in needles), f
-    assert checked >= 16  # 4 processes x (frames, trace, events, summary) + stderr logs
-    assert campaign.emu.event("auth")["key_file"] == str(key_file)
-
+    root = campaign.root
+    assert_key_in_no_record(root, root / "auth.key", campaign.emu)
+    assert sum(1 for f in root.rglob("*") if f.is_file()) > 16  # 4 processes x (frames, trace, events, summary) + logs
