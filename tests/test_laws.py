@@ -1,6 +1,7 @@
-"""Every control law (afc, cascade_pd, fbl) and both derivative low-pass filters against an
+"""Every control law (afc, cascade_pd, fbl, afc_ff) and both derivative low-pass filters against an
 independent step-by-step implementation written from the docstrings of fjr_rt.controller
-(docs/model.md §3 and law (12)), over a random input sequence: a sign, a coefficient or a state
+(docs/model.md §3, law (12), and afc_ff's feed-forward, anti-windup, leakage, projection, slew
+limit and gravity feed-forward), over a random input sequence: a sign, a coefficient or a state
 update changed anywhere in the compiled step makes u, e, de or theta_md differ."""
 from __future__ import annotations
 
@@ -12,16 +13,17 @@ import pytest
 
 from fjr_rt.config import Config, ControllerConfig, Gains
 from fjr_rt.controller import (
-    D_E, D_SMALL_DE, D_SMALL_E, D_THETA_MD, D_XI, controller_step, initial_state, lowpass_coefficient,
-    theta_norm,
+    D_E, D_SMALL_DE, D_SMALL_E, D_THETA_MD, D_XI, S_THETA, controller_step, initial_state,
+    lowpass_coefficient, theta_norm,
 )
 from fjr_rt.fuzzy import N_RULES
 from fjr_rt.kinds import kind_code
 from fjr_rt.sim import pack_controller
+from plant_emulator.params import gravity
 
 
-#: the kinds written out independently here (afc_ff has its own tests: tests/test_afc_ff.py)
-LAWS = ("afc", "cascade_pd", "fbl")
+#: the kinds written out independently here (afc_ff also has its own tests: tests/test_afc_ff.py)
+LAWS = ("afc", "cascade_pd", "fbl", "afc_ff")
 
 
 def _mu_n(x):
@@ -48,16 +50,28 @@ class Law:
         self.a_in = lowpass_coefficient(c.inner_derivative_cutoff_hz, c.ts)
         self.first = True
         self.E_prev = self.e_prev = self.integral = self.dE_f = self.de_f = 0.0
-        self.ia_prev = self.md_prev = 0.0
+        self.ia_prev = self.md_prev = self.u_prev = 0.0
+        self.sat = 0  # afc_ff: -1 / 0 / +1, the last command at -u_max / inside / +u_max
         self.Theta = np.zeros(N_RULES)
+        self.seen: set[str] = set()  # afc_ff branches taken (the tests check they were exercised)
 
-    def step(self, theta_d, theta, theta_m, ia):
+    def step(self, theta_d, theta, theta_m, ia, deflection=0.0):
+        """deflection: afc_ff's gravity feed-forward g_j(theta_d) / K_j (link rad)."""
         c, ts = self.c, self.c.ts
         E = theta_d - theta
         dE = self.a_out * self.dE_f + (1 - self.a_out) * (0.0 if self.first else (E - self.E_prev) / ts)
         self.dE_f, self.E_prev = dE, E
-        self.integral += ts * E
+        if c.kind == "afc_ff" and c.anti_windup and self.sat != 0 and self.sat * E >= 0:
+            self.seen.add("frozen")  # saturated and E pushes further into the limit
+        else:
+            if self.sat != 0:
+                self.seen.add("integrating while saturated")
+            self.integral += ts * E
         md = c.gains.kp * E + c.gains.kd * dE + c.gains.ki * self.integral
+        if c.kind == "afc_ff":  # link-unit gains, reference feed-forward through the nominal gear
+            md = (theta_d + md) / c.gear_nominal
+            if c.gravity_feedforward:
+                md += deflection / c.gear_nominal
         e = md - theta_m
         de = self.a_in * self.de_f + (1 - self.a_in) * (0.0 if self.first else (e - self.e_prev) / ts)
         self.de_f, self.e_prev = de, e
@@ -65,6 +79,16 @@ class Law:
             xi = _xi(e, de, c.sigma)
             u = float(self.Theta @ xi) + c.kb_nominal * e
             self.Theta = self.Theta + ts * c.gamma1 * e * xi / c.kb_nominal
+        elif c.kind == "afc_ff":
+            xi = _xi(e, de, c.sigma)
+            u = float(self.Theta @ xi) + c.kb_nominal * e
+            if c.slew_rate > 0 and not self.first and abs(u - self.u_prev) > c.slew_rate * ts:
+                self.seen.add("slew")
+                u = self.u_prev + math.copysign(c.slew_rate * ts, u - self.u_prev)
+            self.Theta = self.Theta + ts * (c.gamma1 * e * xi / c.kb_nominal - c.leakage * self.Theta)
+            if c.theta_box > 0 and np.abs(self.Theta).max() > c.theta_box:
+                self.seen.add("box")
+                self.Theta = np.clip(self.Theta, -c.theta_box, c.theta_box)
         elif c.kind == "cascade_pd":
             u = c.inner_kp * e + c.inner_kd * de
         else:  # fbl, law (12): u = R ia + L dia/dt + Kb (d theta_md/dt + alpha e)
@@ -72,12 +96,18 @@ class Law:
             dmd = 0.0 if self.first else (md - self.md_prev) / ts
             u = c.r_nominal * ia + c.l_nominal * dia + c.kb_nominal * (dmd + c.fbl_alpha * e)
         self.ia_prev, self.md_prev, self.first = ia, md, False
-        return max(-c.u_max, min(c.u_max, u)), E, e, de, md
+        u = max(-c.u_max, min(c.u_max, u))
+        self.u_prev = u
+        self.sat = 1 if u >= c.u_max else (-1 if u <= -c.u_max else 0)
+        if self.sat:
+            self.seen.add("saturated")
+        return u, E, e, de, md
 
 
 def _config(kind: str, **kw) -> ControllerConfig:
     base = dict(kind=kind, gains=Gains(kp=3.0, kd=0.7, ki=2.0), gamma1=150.0, sigma=0.4,
-                inner_kp=2.5, inner_kd=0.03, r_nominal=1.1, l_nominal=0.002, fbl_alpha=40.0, u_max=1e3)
+                inner_kp=2.5, inner_kd=0.03, r_nominal=1.1, l_nominal=0.002, fbl_alpha=40.0, u_max=1e3,
+                gear_nominal=0.2)
     base.update(kw)
     return ControllerConfig(**base)
 
@@ -89,21 +119,26 @@ def _inputs(n: int, seed: int):
     return np.transpose(steps + rng.normal(scale=0.3, size=(1, 2, 4)), (0, 2, 1))
 
 
-def _compare(c: ControllerConfig, n: int = 40, seed: int = 1):
-    cp = pack_controller(dataclasses.replace(Config(), controller=c))
+def _compare(c: ControllerConfig, n: int = 40, seed: int = 1, cfg: Config | None = None) -> list[Law]:
+    cfg = dataclasses.replace(cfg or Config(), controller=c)
+    cp = pack_controller(cfg)
     kind = kind_code(c.kind)
     st = initial_state()
     laws = [Law(c), Law(c)]
     for k, (theta_d, theta, theta_m, ia) in enumerate(_inputs(n, seed)):
         u, st, diag = controller_step(kind, st, theta, theta_m, ia, theta_d, cp)
+        # the nominal plant's static spring deflection, from plant_emulator (not the controller)
+        deflection = gravity(cfg.plant, theta_d) / np.array(cfg.plant.motor.K)
         for j in range(2):
-            want_u, E, e, de, md = laws[j].step(theta_d[j], theta[j], theta_m[j], ia[j])
+            want_u, E, e, de, md = laws[j].step(theta_d[j], theta[j], theta_m[j], ia[j], deflection[j])
             got = (u[j], diag[j, D_E], diag[j, D_SMALL_E], diag[j, D_SMALL_DE], diag[j, D_THETA_MD])
             np.testing.assert_allclose(got, (want_u, E, e, de, md), rtol=1e-9, atol=1e-12,
                                        err_msg=f"{c.kind}, step {k}, joint {j}: u, E, e, de, theta_md")
-            if c.kind == "afc":
+            if c.kind in ("afc", "afc_ff"):
                 np.testing.assert_allclose(diag[j, D_XI:], _xi(e, de, c.sigma), rtol=1e-12, atol=1e-15)
                 assert theta_norm(st, j) == pytest.approx(float(np.linalg.norm(laws[j].Theta)), rel=1e-9)
+                np.testing.assert_allclose(st[j, S_THETA:S_THETA + N_RULES], laws[j].Theta, rtol=1e-9, atol=1e-12)
+    return laws
 
 
 @pytest.mark.parametrize("kind", LAWS)
@@ -119,6 +154,26 @@ def test_law_with_both_derivative_filters(kind):
 @pytest.mark.parametrize("kind", LAWS)
 def test_law_saturates(kind):
     _compare(_config(kind, u_max=0.05, gains=Gains(kp=30.0, kd=3.0, ki=5.0)), seed=3)
+
+
+def test_afc_ff_leakage_projection_slew_and_gravity_feed_forward():
+    """afc_ff with every option on, each one active in the run (the projection and the slew limit bind)."""
+    c = _config("afc_ff", derivative_cutoff_hz=30.0, inner_derivative_cutoff_hz=80.0, leakage=3.0,
+                theta_box=2.0, slew_rate=3000.0, gravity_feedforward=True)
+    laws = _compare(c, n=60, seed=4)
+    assert {"box", "slew"} <= laws[0].seen | laws[1].seen
+
+
+@pytest.mark.parametrize("anti_windup", [True, False])
+def test_afc_ff_anti_windup_against_independent_step(anti_windup):
+    """Saturated commands: with anti-windup the integrator freezes while E pushes into the limit and
+    runs again when E turns back; without, it always runs. Both happen in the run."""
+    c = _config("afc_ff", u_max=0.3, gains=Gains(kp=30.0, kd=3.0, ki=50.0), anti_windup=anti_windup,
+                gear_nominal=0.5)
+    laws = _compare(c, n=80, seed=5)
+    seen = laws[0].seen | laws[1].seen
+    assert "integrating while saturated" in seen
+    assert ("frozen" in seen) == anti_windup
 
 
 def test_fbl_alpha_term_pushes_u_with_the_error():

@@ -621,3 +621,123 @@ def test_sbx_crosses_about_half_of_the_variables():
     crossed = (c1 != p1) & (c1 != p2)  # which child gets the upper value: a fair coin
     upper = np.mean(c1[crossed] > 0.5 * (p1 + p2)[crossed])
     assert 0.4 < upper < 0.6
+
+
+# --------------------------------------------------------------------------
+# the GA operators against scalar implementations of their published form
+# (same generator, same draws in the order each docstring gives)
+# --------------------------------------------------------------------------
+
+def _parents(seed, n=400, d=3):
+    """Parents in the box [-1, 3]^d, some near the walls, some equal, some exactly 1e-14 apart."""
+    gen = np.random.default_rng(seed)
+    lb, ub = np.full(d, -1.0), np.full(d, 3.0)
+    p1, p2 = gen.uniform(-1.0, 3.0, (n, d)), gen.uniform(-1.0, 3.0, (n, d))
+    p1[:20], p2[:20] = -1.0 + 1e-3 * gen.random((20, d)), 3.0 - 1e-3 * gen.random((20, d))  # at the walls
+    p2[20:30] = p1[20:30]  # equal variables: never crossed
+    p1[30:40], p2[30:40] = 0.0, 1e-14  # NSGA-II's EPS: a difference of exactly 1e-14 is not crossed
+    return p1, p2, lb, ub
+
+
+def _sbx_scalar(gen, p1, p2, lb, ub, eta, prob, var_prob=0.5):
+    """SBX as in Deb's NSGA-II C code (realcross), one variable at a time."""
+    n, d = p1.shape
+    do_pair, do_var = gen.random(n) < prob, gen.random((n, d)) < var_prob
+    u, coin = gen.random((n, d)), gen.random((n, d))
+    c1, c2 = p1.copy(), p2.copy()
+    for i in range(n):
+        for j in range(d):
+            if not (do_pair[i] and do_var[i, j] and abs(p1[i, j] - p2[i, j]) > 1e-14):
+                continue
+            y1, y2 = min(p1[i, j], p2[i, j]), max(p1[i, j], p2[i, j])
+            out = []
+            for beta, sign in ((1.0 + 2.0 * (y1 - lb[j]) / (y2 - y1), -1.0), (1.0 + 2.0 * (ub[j] - y2) / (y2 - y1), 1.0)):
+                alpha = 2.0 - math.pow(beta, -(eta + 1.0))
+                r = u[i, j]
+                betaq = (math.pow(r * alpha, 1.0 / (eta + 1.0)) if r <= 1.0 / alpha
+                         else math.pow(1.0 / (2.0 - r * alpha), 1.0 / (eta + 1.0)))
+                out.append(min(max(0.5 * ((y1 + y2) + sign * betaq * (y2 - y1)), lb[j]), ub[j]))
+            a, b = out
+            c1[i, j], c2[i, j] = (b, a) if coin[i, j] < 0.5 else (a, b)
+    return c1, c2
+
+
+@pytest.mark.parametrize("eta, prob", [(2.0, 0.9), (15.0, 1.0)])
+def test_sbx_equals_scalar_nsga2_form(eta, prob):
+    """Every child variable as Deb's code computes it (both betaq branches, the spread toward
+    each wall, the swap coin); no floating-point warning for the variables that do not cross."""
+    import warnings
+
+    from fjr_rt.tuning.ga import _sbx
+
+    p1, p2, lb, ub = _parents(11)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a division by a zero difference would warn
+        got = _sbx(np.random.default_rng(3), p1, p2, lb, ub, eta, prob)
+    want = _sbx_scalar(np.random.default_rng(3), p1, p2, lb, ub, eta, prob)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-15)
+    crossed = got[0] != p1
+    assert crossed.mean() > 0.2 and crossed[:20].any() and not crossed[20:40].any()
+
+
+def test_blend_equals_scalar_blx_alpha():
+    """BLX-alpha: each child variable uniform on [min - alpha I, max + alpha I], clipped."""
+    from fjr_rt.tuning.ga import _blend
+
+    p1, p2, lb, ub = _parents(12)
+    alpha, prob = 0.5, 0.8
+    c1, c2 = _blend(np.random.default_rng(4), p1, p2, lb, ub, alpha, prob)
+    gen = np.random.default_rng(4)
+    n, d = p1.shape
+    do_pair, u1, u2 = gen.random(n) < prob, gen.random((n, d)), gen.random((n, d))
+    for i in range(n):
+        for j in range(d):
+            if not do_pair[i]:
+                assert (c1[i, j], c2[i, j]) == (p1[i, j], p2[i, j])
+                continue
+            lo, hi = min(p1[i, j], p2[i, j]), max(p1[i, j], p2[i, j])
+            a, b = lo - alpha * (hi - lo), hi + alpha * (hi - lo)
+            for c, r in ((c1[i, j], u1[i, j]), (c2[i, j], u2[i, j])):
+                assert c == pytest.approx(min(max(a + r * (b - a), lb[j]), ub[j]), rel=1e-12, abs=1e-15)
+    assert 0.7 < do_pair.mean() < 0.9
+
+
+def test_polynomial_mutation_equals_scalar_nsga2_form():
+    """Polynomial mutation as in Deb's NSGA-II C code (real_mutate_ind), one variable at a time."""
+    from fjr_rt.tuning.ga import _polynomial_mutation
+
+    x, _, lb, ub = _parents(13)
+    eta, prob = 20.0, 0.3
+    y = _polynomial_mutation(np.random.default_rng(5), x, lb, ub, eta, prob)
+    gen = np.random.default_rng(5)
+    mask, u = gen.random(x.shape) < prob, gen.random(x.shape)
+    mut_pow = 1.0 / (eta + 1.0)
+    for (i, j), xv in np.ndenumerate(x):
+        if not mask[i, j]:
+            assert y[i, j] == xv
+            continue
+        d1, d2, r = (xv - lb[j]) / (ub[j] - lb[j]), (ub[j] - xv) / (ub[j] - lb[j]), u[i, j]
+        if r < 0.5:
+            deltaq = math.pow(2.0 * r + (1.0 - 2.0 * r) * math.pow(1.0 - d1, eta + 1.0), mut_pow) - 1.0
+        else:
+            deltaq = 1.0 - math.pow(2.0 * (1.0 - r) + 2.0 * (r - 0.5) * math.pow(1.0 - d2, eta + 1.0), mut_pow)
+        assert y[i, j] == pytest.approx(min(max(xv + deltaq * (ub[j] - lb[j]), lb[j]), ub[j]), rel=1e-12, abs=1e-15)
+    assert 0.25 < mask.mean() < 0.35
+
+
+def test_gaussian_mutation_equals_scalar_form():
+    """x + N(0, (scale (ub - lb))^2) per mutated variable, clipped to the box."""
+    from fjr_rt.tuning.ga import _gaussian_mutation
+
+    x, _, lb, ub = _parents(14)
+    lb, ub = lb * np.array([1.0, 2.0, 0.5]), ub * np.array([1.0, 2.0, 0.5])  # spans differ per variable
+    x = np.clip(x, lb, ub)
+    scale, prob = 0.1, 0.4
+    y = _gaussian_mutation(np.random.default_rng(6), x, lb, ub, scale, prob)
+    gen = np.random.default_rng(6)
+    mask, z = gen.random(x.shape) < prob, gen.standard_normal(x.shape)
+    for (i, j), xv in np.ndenumerate(x):
+        want = min(max(xv + z[i, j] * scale * (ub[j] - lb[j]), lb[j]), ub[j]) if mask[i, j] else xv
+        assert y[i, j] == pytest.approx(want, rel=1e-12, abs=1e-15)
+    assert np.any(y == lb) and np.any(y == ub) and 0.35 < mask.mean() < 0.45

@@ -11,7 +11,11 @@ Mutation operators (AST, one at a time, inside the listed functions): arithmetic
 boolean (and or, True False), unary minus dropped, ``not`` dropped, an ``if``/``while``
 condition negated, numeric constants (0 -> 1, 1 -> 0, n -> n + 1).
 
-    python tools/mutate.py [--only NAME ...] [--out runs/mutate] [--list]
+    python tools/mutate.py [--only NAME ...] [--index I ...] [--out runs/mutate] [--list]
+
+``--only`` picks modules by name (one module: ``--only plant``); ``--index`` re-runs only the
+mutants with those indices (the ``#I`` of the log and ``index`` in mutants.json; with one
+``--only`` module), e.g. to show that a new test kills a survivor.
 
 Writes ``OUT/mutants.json`` (every mutant and its fate) and ``OUT/summary.md`` (score per
 module, the survivors). Known equivalent mutants (listed in EQUIVALENT with the reason) are
@@ -46,15 +50,16 @@ class Target:
 
 TARGETS = (
     Target("control laws", "fjr_rt/controller.py",
-           ("_saturate", "_filtered_error_rate", "_outer_pid", "_inner_error", "controller_step_inplace", "theta_norm",
-            "lowpass_coefficient", "trajectory"),
-           ("tests/test_laws.py", "tests/test_closed_loop.py", "-k",
-            "not stiff_reference and not kernel_plant_reproduces")),
+           ("_saturate", "_filtered_error_rate", "_outer_pid", "_outer_ff", "gravity_deflection_lane",
+            "_inner_error", "_step_lane", "controller_step_lanes", "controller_step_inplace",
+            "gravity_deflection", "controller_step", "theta_norm", "lowpass_coefficient", "trajectory"),
+           ("tests/test_laws.py", "tests/test_afc_ff.py", "tests/test_closed_loop.py", "-k",
+            "not stiff_reference and not kernel_plant_reproduces and not lockstep")),
     Target("fuzzy system", "fjr_rt/fuzzy.py", (),
            ("tests/test_laws.py", "tests/test_fuzzy.py", "-k", "afc or spot or closed_form or transposed or 3_iA")),
     Target("plant derivative", "plant_emulator/dynamics.py",
-           ("voltage_pulse", "motor_voltage", "derivatives"),
-           ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or voltage_saturation_and_pulse")),
+           ("voltage_pulse", "motor_voltage", "_motor_voltage_lanes", "derivatives_lane", "derivatives"),
+           ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or kernel_voltage")),
     Target("E2E check", "fjr_rt/protocol/e2e.py", (), ("tests/test_protocol_e2e.py",)),
     Target("codec", "fjr_rt/protocol/codec.py", ("_raw_bounds", "_layout", "to_physical", "is_integer", "mask"),
            ("tests/test_protocol_codec.py", "-k", "equals_cantools or raw_bounds or clamps or out_of_range "
@@ -65,7 +70,7 @@ TARGETS = (
     Target("GA operators", "fjr_rt/tuning/ga.py",
            ("_tournament", "_sbx", "_blend", "_polynomial_mutation", "_gaussian_mutation"),
            ("tests/test_optimizers.py", "-k",
-            "ga_next or ga_positions or ga_other or ga_sphere or same_seed or ga_tournament or sbx")),
+            "ga_next or ga_positions or ga_other or ga_sphere or same_seed or ga_tournament or sbx or scalar")),
 )
 
 #: (module path, source line, description) -> why the mutant cannot change behaviour; a 4th item,
@@ -285,12 +290,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="*", help="target names (substrings), e.g. 'control' 'GA'")
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "mutate")
+    ap.add_argument("--index", nargs="*", type=int, help="only these mutant indices (of the one --only module)")
     ap.add_argument("--list", action="store_true", help="only list the mutants")
     ap.add_argument("--timeout-factor", type=float, default=5.0)
     args = ap.parse_args(argv)
     os.environ["NUMBA_DISABLE_JIT"] = "1"
     sys.dont_write_bytecode = True  # every mutant is imported from source
     targets = [t for t in TARGETS if not args.only or any(o.lower() in t.name.lower() for o in args.only)]
+    if not targets:
+        ap.error(f"--only {' '.join(args.only)}: no such module (modules: {', '.join(t.name for t in TARGETS)})")
+    if args.index and len(targets) != 1:
+        ap.error("--index needs exactly one module (--only NAME)")
     root = make_copy()
     sys.path.insert(0, str(root))
     sys.path.insert(0, str(root / "tests"))
@@ -305,9 +315,11 @@ def main(argv: list[str] | None = None) -> int:
         pass
     args.out.mkdir(parents=True, exist_ok=True)
     results: list[Mutant] = []
+    wall: dict[str, float] = {}
     t_all = time.perf_counter()
     try:
         for target in targets:
+            t_target = time.perf_counter()
             src_path = root / target.path
             original = src_path.read_text()
             tree = ast.parse(original)
@@ -321,6 +333,8 @@ def main(argv: list[str] | None = None) -> int:
             muts = list(sites(tree, target.functions))
             print(f"{target.name}: {len(muts)} mutants, tests {base:.1f} s each", flush=True)
             for i, (node, desc, action) in enumerate(muts):
+                if args.index and i not in args.index:
+                    continue
                 m = Mutant(target.name, target.path, i, node.lineno, node.col_offset, desc,
                            lines[node.lineno - 1].strip())
                 key = (target.path, m.source_line, desc)
@@ -337,24 +351,28 @@ def main(argv: list[str] | None = None) -> int:
                     finally:
                         src_path.write_text(original)
                 results.append(m)
-                if m.status == "survived":
-                    print(f"  SURVIVED {target.path}:{m.line}:{m.col} {desc}   | {m.source_line}", flush=True)
+                if m.status == "survived" or args.index:
+                    print(f"  {m.status.upper()} #{i} {target.path}:{m.line}:{m.col} {desc}   | {m.source_line}",
+                          flush=True)
             done = [m for m in results if m.module == target.name]
             k = sum(m.status in ("killed", "timeout") for m in done)
             n = sum(m.status in ("killed", "timeout", "survived") for m in done)
-            print(f"  {target.name}: {k}/{n} killed", flush=True)
+            wall[target.name] = time.perf_counter() - t_target
+            print(f"  {target.name}: {k}/{n} killed, {wall[target.name]:.0f} s, load {os.getloadavg()[0]:.1f}",
+                  flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     elapsed = time.perf_counter() - t_all
     (args.out / "mutants.json").write_text(json.dumps([asdict(m) for m in results], indent=1) + "\n")
-    lines_md = ["| module | mutants | killed | survived | equivalent | score |", "|---|---|---|---|---|---|"]
+    lines_md = ["| module | mutants | killed | survived | equivalent | score | wall |", "|---|---|---|---|---|---|---|"]
     for target in targets:
         ms = [m for m in results if m.module == target.name]
         k = sum(m.status in ("killed", "timeout") for m in ms)
         s = sum(m.status == "survived" for m in ms)
         e = sum(m.status == "equivalent" for m in ms)
         score = f"{100 * k / (k + s):.1f} %" if k + s else "–"
-        lines_md.append(f"| {target.name} (`{target.path}`) | {len(ms)} | {k} | {s} | {e} | {score} |")
+        secs = f"{wall[target.name]:.0f} s" if target.name in wall else "–"
+        lines_md.append(f"| {target.name} (`{target.path}`) | {len(ms)} | {k} | {s} | {e} | {score} | {secs} |")
     lines_md += ["", f"{elapsed:.0f} s on {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", "", "Survivors:"]
     lines_md += [f"- `{m.path}:{m.line}` {m.description}: `{m.source_line}`" for m in results if m.status == "survived"]
     lines_md += ["", "Equivalent:"]
