@@ -293,3 +293,57 @@ def test_raw_bounds_of_a_large_offset_take_few_steps():
             hi = math.floor((Fraction(maximum) - Fraction(offset)) / Fraction(scale))
             lo_bits = -(2 ** 31) if signed else 0
             assert _raw_bounds(signed, 32, scale, offset, minimum, maximum) == (max(lo, lo_bits), hi)
+
+
+_WIDE_DBC = '''VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: A
+
+BO_ 256 WIDE_U: 8 A
+ SG_ crc : 0|8@1+ (1,0) [0|255] "" A
+ SG_ counter : 8|4@1+ (1,0) [0|15] "" A
+ SG_ big : 12|52@1+ (1,0) [0|4503599627370495] "" A
+
+BO_ 257 WIDE_S: 8 A
+ SG_ crc : 0|8@1+ (1,0) [0|255] "" A
+ SG_ counter : 8|4@1+ (1,0) [0|15] "" A
+ SG_ big : 12|52@1- (1,0) [-2251799813685248|2251799813685247] "" A
+
+BA_DEF_ BO_  "DataID" INT 0 65535;
+BA_DEF_DEF_  "DataID" 0;
+BA_ "DataID" BO_ 256 4660;
+BA_ "DataID" BO_ 257 4661;
+'''
+
+
+def test_widest_integer_signals_are_exact_like_cantools():
+    """The E2E layout (crc 0|8, counter 8|4, DLC 8) leaves 52 data bits: a 52-bit integer signal,
+    unsigned and signed, carries its extremes (and ints beyond them, clamped) exactly, frame bits
+    equal to cantools' encoding and decoded back as the same int. A wider signal cannot be
+    declared (cantools refuses it: it would not fit or would overlap the CRC/counter), which is
+    why ``is_integer``'s ``scale == 1`` test only matters past 2^53 (tools/mutate.py EQUIVALENT)."""
+    import cantools
+
+    from fjr_rt.protocol.codec import MessageCodec
+
+    db = cantools.database.load_string(_WIDE_DBC, "dbc")
+    for name, lo, hi in (("WIDE_U", 0, 2 ** 52 - 1), ("WIDE_S", -(2 ** 51), 2 ** 51 - 1)):
+        msg = db.get_message_by_name(name)
+        codec = MessageCodec(msg)
+        (sig,) = codec.signals
+        assert (sig.raw_min, sig.raw_max) == (lo, hi)
+        for v, want in ((hi, hi), (hi - 1, hi - 1), (lo, lo), (lo + 1, lo + 1), (hi // 3, hi // 3),
+                        (hi + 1, hi), (2 ** 64 + 5, hi), (lo - 1, lo), (-(2 ** 70), lo), (float(hi), hi)):
+            frame = codec.encode(v, 7)
+            ref = msg.encode({"crc": frame[0], "counter": 7, "big": want}, strict=False)
+            assert frame == ref, (name, v)
+            err, n, (got,) = codec.decode(frame)
+            assert (err, n) == (0, 7) and type(got) is int and got == want, (name, v, got)
+            assert msg.decode(frame)["big"] == want
+        bad = _WIDE_DBC.replace("12|52@1+ (1,0) [0|4503599627370495]", "12|53@1+ (1,0) [0|9007199254740991]")
+        with pytest.raises(cantools.database.errors.UnsupportedDatabaseFormatError, match="does not fit"):
+            cantools.database.load_string(bad, "dbc")

@@ -63,7 +63,7 @@ TARGETS = (
     Target("E2E check", "fjr_rt/protocol/e2e.py", (), ("tests/test_protocol_e2e.py",)),
     Target("codec", "fjr_rt/protocol/codec.py", ("_raw_bounds", "_layout", "to_physical", "is_integer", "mask"),
            ("tests/test_protocol_codec.py", "-k", "equals_cantools or raw_bounds or clamps or out_of_range "
-            "or bit_identical or rows_match")),
+            "or bit_identical or rows_match or widest")),
     Target("PSO operators", "fjr_rt/tuning/pso.py", ("_apply_boundary", "inertia_weight", "acceleration_coefficients"),
            ("tests/test_optimizers.py", "-k", "boundary or inertia or acceleration or schedule or reference_implementation "
             "or reflect or never_leave or on_the_walls")),
@@ -81,8 +81,8 @@ _CLAMP = ("the walk stops one or two counts past the bit range at most, and the 
 _WALK_LO = "while (lo - 1) * scale + offset >= minimum and lo - 1 >= lo_bits:"
 _WALK_HI = "while (hi + 1) * scale + offset <= maximum and hi + 1 <= hi_bits:"
 EQUIVALENT: dict[tuple[str, ...], str] = {
-    ("fjr_rt/controller.py", "if u > umax:", "> -> >="): "at u == umax both branches return umax",
-    ("fjr_rt/controller.py", "if u < -umax:", "< -> <="): "at u == -umax both branches return -umax",
+    ("fjr_rt/controller.py", "u = umax if u > umax else u", "> -> >="): "at u == umax both branches give umax",
+    ("fjr_rt/controller.py", "return -umax if u < -umax else u", "< -> <="): "at u == -umax both branches give -umax",
     ("fjr_rt/fuzzy.py", "if x <= -1.0:", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
     ("fjr_rt/fuzzy.py", "if x <= -0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
     ("fjr_rt/fuzzy.py", "if x <= 0.0:", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = 0)",
@@ -98,6 +98,11 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/protocol/codec.py", _WALK_LO, "1 -> 0", 56): _CLAMP + " (lo - 0 >= lo_bits)",
     ("fjr_rt/protocol/codec.py", _WALK_HI, "+ -> -", 51): _CLAMP + " (hi - 1 <= hi_bits)",
     ("fjr_rt/protocol/codec.py", _WALK_HI, "1 -> 0", 56): _CLAMP + " (hi + 0 <= hi_bits)",
+    ("fjr_rt/protocol/codec.py", "return self.scale == 1 and self.offset == 0", "1 -> 0"):
+        "cantools gives scale 1 / offset 0 as the ints 1 and 0, so to_physical's raw * 1 + 0 is the same int; "
+        "the encoder's v / 1 and floor(v + 0.5) are exact below 2^53, and the E2E layout (crc 0|8, counter "
+        "8|4, DLC 8) leaves at most 52 data bits, the value clamped to them first "
+        "(test_widest_integer_signals_are_exact_like_cantools)",
     ("fjr_rt/tuning/pso.py", "out = (x < lb) | (x > ub)  # components on or inside the walls are untouched", "< -> <="):
         "reflect of a component on the lower wall: k = 0, y = 0, so x stays lb and v is kept",
     ("fjr_rt/tuning/ga.py", "do_pair = gen.random(n) < prob", "< -> <="):
