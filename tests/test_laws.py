@@ -13,7 +13,7 @@ import pytest
 
 from fjr_rt.config import Config, ControllerConfig, Gains
 from fjr_rt.controller import (
-    D_E, D_SMALL_DE, D_SMALL_E, D_THETA_MD, D_XI, S_THETA, controller_step, initial_state,
+    D_E, D_SMALL_DE, D_SMALL_E, D_THETA_MD, D_XI, S_INTEGRAL, S_SAT_DIR, S_THETA, controller_step, initial_state,
     lowpass_coefficient, theta_norm,
 )
 from fjr_rt.fuzzy import N_RULES
@@ -83,7 +83,7 @@ class Law:
             xi = _xi(e, de, c.sigma)
             u = float(self.Theta @ xi) + c.kb_nominal * e
             if c.slew_rate > 0 and not self.first and abs(u - self.u_prev) > c.slew_rate * ts:
-                self.seen.add("slew")
+                self.seen.add("slew up" if u > self.u_prev else "slew down")
                 u = self.u_prev + math.copysign(c.slew_rate * ts, u - self.u_prev)
             self.Theta = self.Theta + ts * (c.gamma1 * e * xi / c.kb_nominal - c.leakage * self.Theta)
             if c.theta_box > 0 and np.abs(self.Theta).max() > c.theta_box:
@@ -156,12 +156,14 @@ def test_law_saturates(kind):
     _compare(_config(kind, u_max=0.05, gains=Gains(kp=30.0, kd=3.0, ki=5.0)), seed=3)
 
 
-def test_afc_ff_leakage_projection_slew_and_gravity_feed_forward():
-    """afc_ff with every option on, each one active in the run (the projection and the slew limit bind)."""
-    c = _config("afc_ff", derivative_cutoff_hz=30.0, inner_derivative_cutoff_hz=80.0, leakage=3.0,
-                theta_box=2.0, slew_rate=3000.0, gravity_feedforward=True)
+@pytest.mark.parametrize("leakage, box, slew", [(3.0, 2.0, 300.0), (0.0, 1.0, 1.0), (0.5, 0.3, 0.4)])
+def test_afc_ff_leakage_projection_slew_and_gravity_feed_forward(leakage, box, slew):
+    """afc_ff with every option on, each one active in the run: the projection binds, the slew
+    limit binds both ways (also for a box and a slew rate of 1 and below: any positive value is on)."""
+    c = _config("afc_ff", derivative_cutoff_hz=30.0, inner_derivative_cutoff_hz=80.0, leakage=leakage,
+                theta_box=box, slew_rate=slew, gravity_feedforward=True)
     laws = _compare(c, n=60, seed=4)
-    assert {"box", "slew"} <= laws[0].seen | laws[1].seen
+    assert {"box", "slew up", "slew down"} <= laws[0].seen | laws[1].seen
 
 
 @pytest.mark.parametrize("anti_windup", [True, False])
@@ -174,6 +176,40 @@ def test_afc_ff_anti_windup_against_independent_step(anti_windup):
     seen = laws[0].seen | laws[1].seen
     assert "integrating while saturated" in seen
     assert ("frozen" in seen) == anti_windup
+
+
+def test_afc_ff_saturated_with_zero_error_keeps_the_integrator_quietly():
+    """Quantized sensors make E exactly 0 common (theta = theta_d = 0 at t = 0): saturated
+    with E = 0, the integrator stays put and no floating-point warning is raised."""
+    import warnings
+
+    c = _config("afc_ff", u_max=0.3, gains=Gains(kp=30.0, kd=0.0, ki=50.0))
+    cp = pack_controller(dataclasses.replace(Config(), controller=c))
+    kind, z = kind_code("afc_ff"), np.zeros(2)
+    _, st, _ = controller_step(kind, initial_state(), z, np.full(2, -5.0), z, np.full(2, 0.1), cp)  # saturates
+    assert np.all(st[:, S_SAT_DIR] == 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(3):
+            _, st2, _ = controller_step(kind, st, np.full(2, 0.1), np.full(2, -5.0), z, np.full(2, 0.1), cp)
+            np.testing.assert_array_equal(st2[:, S_INTEGRAL], st[:, S_INTEGRAL])
+            st = st2
+
+
+def test_gravity_deflection_is_the_nominal_static_spring_deflection():
+    """controller.gravity_deflection(j, theta_d, cp) = g_j(theta_d) / K_j of the nominal plant
+    (plant_emulator's g), per joint, with unequal stiffnesses."""
+    from fjr_rt.controller import gravity_deflection
+
+    cfg = Config()
+    cfg = dataclasses.replace(cfg, plant=dataclasses.replace(
+        cfg.plant, motor=dataclasses.replace(cfg.plant.motor, K=(300.0, 700.0))))
+    cp = pack_controller(cfg)
+    for theta_d in (np.array([0.3, -1.1]), np.array([2.0, 0.4]), np.zeros(2)):
+        want = gravity(cfg.plant, theta_d) / np.array(cfg.plant.motor.K)
+        got = [gravity_deflection(j, theta_d, cp) for j in range(2)]
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+        assert want[0] != want[1]
 
 
 def test_fbl_alpha_term_pushes_u_with_the_error():
