@@ -56,7 +56,9 @@ GRID = np.concatenate([np.linspace(-3.0, 3.0, 6001), np.array(KNOTS),
 @pytest.mark.parametrize("name", list(MEMBERSHIPS))
 def test_membership_matches_closed_form(name):
     kernel, closed = MEMBERSHIPS[name]
-    got = np.array([kernel(float(x)) for x in GRID])
+    # numpy scalars: (x + 1) ** 2 at |x| = 1e300 is inf, as compiled; a Python float would raise
+    # OverflowError when the kernels run as plain Python (NUMBA_DISABLE_JIT=1, tools/mutate.py)
+    got = np.array([kernel(x) for x in GRID])
     np.testing.assert_allclose(got, closed(GRID), rtol=0, atol=1e-15)
 
 
