@@ -31,8 +31,9 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest -q
 
+# one module: make mutate MUTATE="--only plant" (tools/mutate.py --help)
 mutate: $(STAMP)
-	nice -n 10 $(BIN)/python tools/mutate.py --out runs/mutate
+	nice -n 10 $(BIN)/python tools/mutate.py --out runs/mutate $(MUTATE)
 
 test-vcan: $(STAMP)
 	tools/vcan/test_vcan.sh

@@ -78,11 +78,18 @@ TARGETS = (
 _KNOT = "the two branches agree at the knot, exactly in float64 (the membership is continuous there)"
 _CLAMP = ("the walk stops one or two counts past the bit range at most, and the return clamps to the "
           "bit range (max(lo, lo_bits) / min(hi, hi_bits)): the same bounds")
+_TIE = "at the tie the limit assigns the value the variable already has"
 _WALK_LO = "while (lo - 1) * scale + offset >= minimum and lo - 1 >= lo_bits:"
 _WALK_HI = "while (hi + 1) * scale + offset <= maximum and hi + 1 <= hi_bits:"
 EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/controller.py", "u = umax if u > umax else u", "> -> >="): "at u == umax both branches give umax",
     ("fjr_rt/controller.py", "return -umax if u < -umax else u", "< -> <="): "at u == -umax both branches give -umax",
+    ("fjr_rt/controller.py", "if cp[C_ANTI_WINDUP, lane] == 0.0 or sat == 0.0 or sat * err < 0.0:", "< -> <="):
+        "at E == 0 the integrator adds ts * 0 = 0 either way (its sum is never -0.0)",
+    ("fjr_rt/controller.py", "if u > u_prev + du_max:", "> -> >="): _TIE + " (u = u_prev + du_max)",
+    ("fjr_rt/controller.py", "elif u < u_prev - du_max:", "< -> <="): _TIE + " (u = u_prev - du_max)",
+    ("fjr_rt/controller.py", "if th > box:", "> -> >="): _TIE + " (th = box)",
+    ("fjr_rt/controller.py", "elif th < -box:", "< -> <="): _TIE + " (th = -box)",
     ("fjr_rt/fuzzy.py", "if x <= -1.0:", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
     ("fjr_rt/fuzzy.py", "if x <= -0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
     ("fjr_rt/fuzzy.py", "if x <= 0.0:", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = 0)",
@@ -111,6 +118,13 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
         "differs only when a uniform draw equals var_prob exactly (probability 2^-53)",
     ("fjr_rt/tuning/ga.py", "swap = gen.random((n, d)) < 0.5", "< -> <="):
         "differs only when a uniform draw is exactly 0.5 (probability 2^-53)",
+    ("fjr_rt/tuning/ga.py", "return np.where(u <= 1.0 / alpha, ua ** e1, (1.0 / (2.0 - ua)) ** e1)", "<= -> <"):
+        "differs only when a uniform draw equals 1 / alpha exactly (probability ~2^-53), where both "
+        "branches are 1 (u alpha = 1)",
+    ("fjr_rt/tuning/ga.py", "mask = gen.random((n, d)) < prob", "< -> <="):
+        "differs only when a uniform draw equals prob exactly (probability 2^-53)",
+    ("fjr_rt/tuning/ga.py", "lo = u < 0.5", "< -> <="):
+        "differs only when a uniform draw is exactly 0.5 (probability 2^-53), where both branches give dq = 0",
 }
 
 
@@ -270,16 +284,26 @@ def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[
         except BaseException:  # noqa: BLE001
             os._exit(99)
     end = time.monotonic() + timeout
-    while True:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            code = os.waitstatus_to_exitcode(status)
-            return ("survived" if code == 0 else "killed"), time.perf_counter() - t0
-        if time.monotonic() > end:
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-            return "timeout", time.perf_counter() - t0
-        time.sleep(0.01)
+    try:
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                code = os.waitstatus_to_exitcode(status)
+                return ("survived" if code == 0 else "killed"), time.perf_counter() - t0
+            if time.monotonic() > end:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return "timeout", time.perf_counter() - t0
+            time.sleep(0.01)
+    except BaseException:  # Ctrl-C or kill -TERM: the child goes with us
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise
+
+
+def _terminate(signum, frame):
+    """kill -TERM (a background run ignores Ctrl-C): stop like Ctrl-C, removing the copy."""
+    raise SystemExit(128 + signum)
 
 
 def make_copy() -> Path:
@@ -300,6 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout-factor", type=float, default=5.0)
     args = ap.parse_args(argv)
     os.environ["NUMBA_DISABLE_JIT"] = "1"
+    signal.signal(signal.SIGTERM, _terminate)
     sys.dont_write_bytecode = True  # every mutant is imported from source
     targets = [t for t in TARGETS if not args.only or any(o.lower() in t.name.lower() for o in args.only)]
     if not targets:
