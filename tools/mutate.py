@@ -90,11 +90,13 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/controller.py", "elif u < u_prev - du_max:", "< -> <="): _TIE + " (u = u_prev - du_max)",
     ("fjr_rt/controller.py", "if th > box:", "> -> >="): _TIE + " (th = box)",
     ("fjr_rt/controller.py", "elif th < -box:", "< -> <="): _TIE + " (th = -box)",
-    ("fjr_rt/fuzzy.py", "if x <= -1.0:", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
-    ("fjr_rt/fuzzy.py", "if x <= -0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
-    ("fjr_rt/fuzzy.py", "if x <= 0.0:", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = 0)",
-    ("fjr_rt/fuzzy.py", "if x <= 0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
-    ("fjr_rt/fuzzy.py", "if x <= 1.0:", "<= -> <"): _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
+    ("fjr_rt/fuzzy.py", "return 1.0 if x <= -1.0 else r", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
+    ("fjr_rt/fuzzy.py", "r = 1.0 - 2.0 * (x + 1.0) ** 2 if x <= -0.5 else r", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
+    ("fjr_rt/fuzzy.py", "r = 2.0 * x * x if x <= 0.0 else 0.0", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = +-0)",
+    ("fjr_rt/fuzzy.py", "return 0.0 if (x <= 0.0 or x != x) else r", "<= -> <"): _KNOT + " (r = 2 x^2 = 0 at x = +-0)",
+    ("fjr_rt/fuzzy.py", "r = 2.0 * x * x if x <= 0.5 else r", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
+    ("fjr_rt/fuzzy.py", "r = 1.0 - 2.0 * (x - 1.0) ** 2 if x <= 1.0 else 1.0", "<= -> <"):
+        _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
     ("plant_emulator/dynamics.py", "if u > umax:", "> -> >="): "at u == umax both branches give umax",
     ("plant_emulator/dynamics.py", "elif u < -umax:", "< -> <="): "at u == -umax both branches give -umax",
     ("fjr_rt/protocol/codec.py", "while lo * scale + offset < minimum:", "< -> <="):
@@ -153,6 +155,7 @@ class Mutant:
     status: str = "pending"  # killed | survived | timeout | equivalent
     seconds: float = 0.0
     reason: str = ""
+    killed_by: str = ""  # the first failing test
 
 
 def _in_functions(tree: ast.Module, names: tuple[str, ...]):
@@ -266,9 +269,23 @@ def mutated_source(tree: ast.Module, action) -> str:
 
 
 # ---- running ---------------------------------------------------------------------------------
-def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[str, float]:
-    """Fork; in the child import the (mutated) copy and run pytest. 'killed' | 'survived' | 'timeout'."""
+class _FirstFailure:
+    """pytest plugin: the node id of the first failing test."""
+
+    def __init__(self) -> None:
+        self.nodeid = ""
+
+    def pytest_runtest_logreport(self, report) -> None:
+        if report.failed and not self.nodeid:
+            self.nodeid = report.nodeid
+
+
+def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[str, float, str]:
+    """Fork; in the child import the (mutated) copy and run pytest.
+    ('killed' | 'survived' | 'timeout', seconds, the first failing test or '')."""
     t0 = time.perf_counter()
+    note = copy_root / ".first-failure"
+    note.unlink(missing_ok=True)
     pid = os.fork()
     if pid == 0:  # child
         try:
@@ -278,8 +295,10 @@ def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[
             os.dup2(devnull, 2)
             import pytest
 
+            first = _FirstFailure()
             code = pytest.main(["-x", "-q", "-p", "no:cacheprovider", "--no-header", "-o", "addopts=",
-                                "-p", "no:randomly", *tests])
+                                "-p", "no:randomly", *tests], plugins=[first])
+            note.write_text(first.nodeid)
             os._exit(int(code))
         except BaseException:  # noqa: BLE001
             os._exit(99)
@@ -289,11 +308,12 @@ def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[
             done, status = os.waitpid(pid, os.WNOHANG)
             if done:
                 code = os.waitstatus_to_exitcode(status)
-                return ("survived" if code == 0 else "killed"), time.perf_counter() - t0
+                by = note.read_text() if note.exists() else ""
+                return ("survived" if code == 0 else "killed"), time.perf_counter() - t0, by
             if time.monotonic() > end:
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
-                return "timeout", time.perf_counter() - t0
+                return "timeout", time.perf_counter() - t0, ""
             time.sleep(0.01)
     except BaseException:  # Ctrl-C or kill -TERM: the child goes with us
         os.kill(pid, signal.SIGKILL)
@@ -354,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
             original = src_path.read_text()
             tree = ast.parse(original)
             lines = original.splitlines()
-            status, base = run_child(root, target.tests, 600.0)
+            status, base, _ = run_child(root, target.tests, 600.0)
             if status != "survived":
                 print(f"{target.name}: the tests fail on the unmutated source; skipped", flush=True)
                 continue
@@ -377,12 +397,13 @@ def main(argv: list[str] | None = None) -> int:
                 elif not args.list:
                     src_path.write_text(text)
                     try:
-                        m.status, m.seconds = run_child(root, target.tests, timeout)
+                        m.status, m.seconds, m.killed_by = run_child(root, target.tests, timeout)
                     finally:
                         src_path.write_text(original)
                 results.append(m)
                 if m.status == "survived" or args.index:
-                    print(f"  {m.status.upper()} #{i} {target.path}:{m.line}:{m.col} {desc}   | {m.source_line}",
+                    by = f"   <- {m.killed_by}" if m.killed_by else ""
+                    print(f"  {m.status.upper()} #{i} {target.path}:{m.line}:{m.col} {desc}   | {m.source_line}{by}",
                           flush=True)
             done = [m for m in results if m.module == target.name]
             k = sum(m.status in ("killed", "timeout") for m in done)
