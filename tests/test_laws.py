@@ -119,8 +119,8 @@ def _inputs(n: int, seed: int):
     return np.transpose(steps + rng.normal(scale=0.3, size=(1, 2, 4)), (0, 2, 1))
 
 
-def _compare(c: ControllerConfig, n: int = 40, seed: int = 1, cfg: Config | None = None) -> list[Law]:
-    cfg = dataclasses.replace(cfg or Config(), controller=c)
+def _compare(c: ControllerConfig, n: int = 40, seed: int = 1) -> list[Law]:
+    cfg = dataclasses.replace(Config(), controller=c)
     cp = pack_controller(cfg)
     kind = kind_code(c.kind)
     st = initial_state()

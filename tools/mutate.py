@@ -64,7 +64,8 @@ TARGETS = (
     Target("codec", "fjr_rt/protocol/codec.py", ("_raw_bounds", "_layout", "to_physical", "is_integer", "mask"),
            ("tests/test_protocol_codec.py", "-k", "equals_cantools or raw_bounds or clamps or out_of_range "
             "or bit_identical or rows_match or widest")),
-    Target("PSO operators", "fjr_rt/tuning/pso.py", ("_apply_boundary", "inertia_weight", "acceleration_coefficients"),
+    Target("PSO operators", "fjr_rt/tuning/pso.py",
+           ("_apply_boundary", "_check_iter", "inertia_weight", "acceleration_coefficients"),
            ("tests/test_optimizers.py", "-k", "boundary or inertia or acceleration or schedule or reference_implementation "
             "or reflect or never_leave or on_the_walls")),
     Target("GA operators", "fjr_rt/tuning/ga.py",
