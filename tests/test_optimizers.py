@@ -169,6 +169,20 @@ def test_schedules_vectorised_and_range_checked():
         acceleration_coefficients(-1, 10)
 
 
+def test_schedules_need_a_positive_iter_max_and_take_one():
+    """iter_max = 0 (or less) is refused by both schedules with a clear message instead of a 0/0;
+    iter_max = 1, a one-iteration run, is valid: the schedules' two ends."""
+    for bad in (0, -1, -0.5):
+        with pytest.raises(ValueError, match="iter_max must be positive"):
+            inertia_weight(0, bad)
+        with pytest.raises(ValueError, match="iter_max must be positive"):
+            acceleration_coefficients(0, bad)
+    assert inertia_weight(0, 1) == pytest.approx(0.9) and inertia_weight(1, 1) == pytest.approx(0.4)
+    assert acceleration_coefficients(1, 1) == pytest.approx((0.5, 2.5))
+    with pytest.raises(ValueError, match=r"iter must lie in \[0, iter_max=1\]"):
+        inertia_weight(1.5, 1)
+
+
 def test_optimizer_uses_the_schedules_with_documented_numbering():
     r = minimize_pso(sphere, BOX3, n_particles=5, iter_max=100, n_mod=2.0, rng=0)
     it = np.arange(1, 101)
