@@ -279,15 +279,16 @@ def test_layout_raw_bounds_and_physical_values_equal_cantools():
 
 
 def test_raw_bounds_of_a_large_offset_take_few_steps():
-    """A 32-bit signal whose offset is 10^10 counts: the first guess comes from the division, the
-    loops only correct its rounding (a wrong guess would walk billions of counts)."""
+    """A 32-bit signal whose offset is 10^10 counts, limits up to 1.5 10^9 counts from it: the
+    first guess comes from the division, the loops only correct its rounding (a wrong guess
+    walks about 10^9 counts, minutes in Python: the mutation run sees it as a hang)."""
     from fractions import Fraction
 
     from fjr_rt.protocol.codec import _raw_bounds
 
     scale, offset = 2.0 ** -10, 1e7  # r * scale + offset is exact for the raws involved
     for signed in (False, True):
-        for dmin, dmax in ((3.3, 7.9), (-5.5, 2.25), (0.0, 0.0)):
+        for dmin, dmax in ((3.3, 7.9), (-5.5, 2.25), (0.0, 0.0), (1e6 + 0.3, 1.5e6 + 0.1)):
             minimum, maximum = offset + dmin, offset + dmax
             lo = math.ceil((Fraction(minimum) - Fraction(offset)) / Fraction(scale))
             hi = math.floor((Fraction(maximum) - Fraction(offset)) / Fraction(scale))
