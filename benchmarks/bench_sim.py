@@ -100,26 +100,45 @@ def batch_vs_scalar(cfg, args) -> None:
     finally:
         numba.set_num_threads(threads)
 
-    # floor: ns per derivative evaluation, scalar and per lane over 16 lanes
+    # floor: ns per derivative evaluation, scalar and per lane over SIMD_LANES lanes (a
+    # compile-time trip count, as in the batch kernel's blocks: the loop vectorizes)
+    from fjr_rt.sim import SIMD_LANES
+
     x0, p, *_rest = kernel_args(cfg)
     ts, substeps = cfg.controller.ts, cfg.simulation.substeps
     evals = 200_000
 
     @numba.njit(cache=False, error_model="numpy")
-    def lane_evals(x, u, pp, dx, reps, lanes):
+    def one_lane_evals(x, u, pp, dx, reps):
         for r in range(reps):
-            for lane in range(lanes):
-                derivatives_lane(1e-3 * r, x, u, pp, dx, lane)
-                x[0, lane] += 1e-9 * dx[2, lane]
+            derivatives_lane(1e-3 * r, x, u, pp, dx, 0)
+            x[0, 0] += 1e-9 * dx[2, 0]
 
-    for lanes in (1, 16):
+    @numba.njit(cache=False, error_model="numpy")
+    def simd_lane_evals(x_in, u_in, pp_in, dx_out, reps):
+        # local arrays of constant shape, as closed_loop_block allocates them
+        x = np.empty((x_in.shape[0], SIMD_LANES))
+        u = np.empty((2, SIMD_LANES))
+        pp = np.empty((pp_in.shape[0], SIMD_LANES))
+        dx = np.empty((x_in.shape[0], SIMD_LANES))
+        x[:] = x_in
+        u[:] = u_in
+        pp[:] = pp_in
+        for r in range(reps):
+            for lane in range(SIMD_LANES):
+                derivatives_lane(1e-3 * r, x, u, pp, dx, lane)
+            for lane in range(SIMD_LANES):
+                x[0, lane] += 1e-9 * dx[2, lane]
+        dx_out[:] = dx
+
+    for lanes, fn in ((1, one_lane_evals), (SIMD_LANES, simd_lane_evals)):
         x = np.tile(x0[:, None], (1, lanes)) + 0.1
         u = np.full((2, lanes), 3.0)
         pp = np.tile(p[:, None], (1, lanes))
         dx = np.empty_like(x)
-        lane_evals(x, u, pp, dx, 10, lanes)
+        fn(x, u, pp, dx, 10)
         reps = evals // lanes
-        t = best_of(lambda: lane_evals(x, u, pp, dx, reps, lanes), 3)
+        t = best_of(lambda fn=fn, x=x, u=u, pp=pp, dx=dx, reps=reps: fn(x, u, pp, dx, reps), 3)
         ns = t / (reps * lanes) * 1e9
         print(f"floor     derivative evaluation: {ns:6.1f} ns per lane ({lanes} lane(s)); "
               f"{4 * substeps} per control period -> plant-only floor {4 * substeps * ns:6.0f} ns "

@@ -216,10 +216,13 @@ def _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
             st[j, S_SAT_DIR, lane] = -1.0
         else:
             st[j, S_SAT_DIR, lane] = 0.0
-        if cp[C_DELAY, lane] > 0.0:
-            u_now = st[j, S_U_PEND, lane]
-            st[j, S_U_PEND, lane] = u
-            u = u_now
+        # one period of command latency (C_DELAY = 1): send the pending command, keep u
+        # (selects and an unconditional store: a conditional store here was miscompiled
+        # when LLVM vectorized the loop over lanes -- tests/test_batch_kernel.py)
+        delayed = cp[C_DELAY, lane] > 0.0
+        u_pend = st[j, S_U_PEND, lane]
+        st[j, S_U_PEND, lane] = u if delayed else u_pend
+        u = u_pend if delayed else u
         u_out[j, lane] = u
         diag[j, D_E, lane] = theta_d[j, lane] - theta[j, lane]
         diag[j, D_SMALL_E, lane] = e

@@ -213,14 +213,25 @@ def cost_batch_kernel(gains, x0, p, cp, kind, steps, substeps, q, quant, amp, ha
 #: Columns of :func:`batch_kernel`'s output: CF, diverged flag, then the ST_* statistics.
 B_CF, B_DIVERGED = 0, 1
 N_BATCH_OUT = 2 + N_STATS
-#: Default lanes per block of :func:`batch_kernel` (see docs/performance.md for the sweep).
-DEFAULT_LANES = 16
+#: SIMD width of every block of :func:`batch_kernel`: a compile-time constant, so that LLVM
+#: knows the trip count and the row stride of each loop over lanes, proves the rows of an
+#: array disjoint and vectorizes the plant's loops (AVX2: 4 float64 per instruction). With a
+#: run-time width the plant loops needed more alias checks than LLVM allows and stayed
+#: scalar; widths 8 and 12 do not vectorize, 16 does (docs/performance.md).
+SIMD_LANES = 16
+#: Rows per block by default (at most SIMD_LANES; fewer when a batch is small so that every
+#: thread gets a block). A block always computes SIMD_LANES lanes, padded with its last row.
+DEFAULT_LANES = SIMD_LANES
+#: A block of at most this many rows runs them through the scalar kernel instead: a padded
+#: SIMD block costs about as much as 3 scalar closed loops (benchmarks/bench_sim.py).
+SCALAR_ROWS = 2
 
 
 @cached_njit(error_model="numpy")
 def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, start,
-                      lanes, out):
-    """Rows start .. start + lanes - 1 of (x0s, ps, cps) as one block of SIMD lanes.
+                      rows, out):
+    """Rows start .. start + rows - 1 (rows <= SIMD_LANES) of (x0s, ps, cps) as one block of
+    SIMD_LANES lanes; lanes past ``rows`` repeat the last row and are not written out.
 
     Every lane runs :func:`closed_loop_core`'s sequence (same plant, sensor and controller
     functions, lanes in the innermost dimension so each stage vectorizes) and gets the
@@ -232,16 +243,18 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
     """
     n_cp = cps.shape[1]
     n_p = ps.shape[1]
+    lanes = SIMD_LANES  # a constant: see SIMD_LANES
     x = np.empty((N_STATES, lanes))
     p = np.empty((n_p, lanes))
     cp = np.empty((n_cp, lanes))
     for lane in range(lanes):
+        r = start + min(lane, rows - 1)
         for i in range(N_STATES):
-            x[i, lane] = x0s[start + lane, i]
+            x[i, lane] = x0s[r, i]
         for i in range(n_p):
-            p[i, lane] = ps[start + lane, i]
+            p[i, lane] = ps[r, i]
         for i in range(n_cp):
-            cp[i, lane] = cps[start + lane, i]
+            cp[i, lane] = cps[r, i]
     x0 = x.copy()
     st = np.zeros((2, N_STATE_COLS, lanes))
     theta = np.empty((2, lanes))
@@ -324,7 +337,7 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
         if n_alive == 0:
             break
     total = steps * ts
-    for lane in range(lanes):
+    for lane in range(rows):
         row = start + lane
         n = n_run[lane] if not alive[lane] else steps
         cost = acc[lane] / total
@@ -342,8 +355,9 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
 def batch_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, lanes):
     """(n, N_BATCH_OUT) for n independent closed loops (row i: x0s[i], ps[i], cps[i]).
 
-    Blocks of ``lanes`` rows run as SIMD lanes (:func:`closed_loop_block`), blocks in
-    parallel over the cores (prange). Row i's result does not depend on the block it
+    Blocks of ``lanes`` rows (1 .. SIMD_LANES) run as SIMD lanes (:func:`closed_loop_block`),
+    blocks in parallel over the cores (prange); a block of at most SCALAR_ROWS rows runs
+    them through :func:`closed_loop_core`. Row i's result does not depend on the block it
     lands in, the lane count or the number of threads.
     """
     n = cps.shape[0]
@@ -351,17 +365,31 @@ def batch_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period
     n_blocks = (n + lanes - 1) // lanes
     for b in prange(n_blocks):
         start = b * lanes
-        closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, start,
-                          min(lanes, n - start), out)
+        rows = min(lanes, n - start)
+        if rows > SCALAR_ROWS:
+            closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period,
+                              start, rows, out)
+            continue
+        empty = np.zeros((0, N_TRACE))
+        for row in range(start, start + rows):
+            stats = np.zeros(N_STATS)
+            cost, _, diverged = closed_loop_core(x0s[row], ps[row], cps[row], kind, steps, substeps,
+                                                 q, quant, amp, half_period, empty, stats)
+            bad = diverged or not math.isfinite(cost)
+            out[row, B_CF] = DIVERGED_COST if bad else cost
+            out[row, B_DIVERGED] = 1.0 if bad else 0.0
+            for i in range(N_STATS):
+                out[row, 2 + i] = stats[i]
     return out
 
 
 def block_lanes(n: int, lanes: int | None = None, threads: int | None = None) -> int:
-    """Lanes per block for n rows: ``lanes`` if given, else at most DEFAULT_LANES and few
-    enough that every thread gets a block (20 PSO particles on 2 threads: 2 blocks of 10)."""
+    """Rows per block for n rows: ``lanes`` if given (1 .. SIMD_LANES), else at most
+    DEFAULT_LANES and few enough that every thread gets a block (20 PSO particles on 2
+    threads: 2 blocks of 10)."""
     if lanes is not None:
-        if lanes < 1:
-            raise ValueError(f"lanes must be >= 1, got {lanes}")
+        if not 1 <= lanes <= SIMD_LANES:
+            raise ValueError(f"lanes must be in [1, {SIMD_LANES}], got {lanes}")
         return int(lanes)
     import numba
 
