@@ -52,8 +52,10 @@ def log_channel(channel: str) -> str:
 class RunRecorder:
     """Records of one run (see the module docstring); ``row``/``frame`` are cheap appends."""
 
-    #: items formatted between two yields of the interpreter to the real-time thread
-    CHUNK = 32
+    #: items formatted between two yields of the interpreter to the real-time thread: one
+    #: row or frame takes 5-20 us to format, so the cycle waits at most that long for the GIL
+    #: (with 32, up to ~0.5 ms: the p99 of the cycle's compute and period error)
+    CHUNK = 1
 
     def __init__(self, out_dir: str | Path, columns: Sequence[str], channel: str = "can0",
                  flush_interval: float = FLUSH_INTERVAL, writer_thread: bool = True) -> None:
@@ -106,9 +108,10 @@ class RunRecorder:
             rows = self._pending_rows
             frames = self._pending_frames
             lines: list[str] = []
+            chunk = self.CHUNK
             while rows:
                 lines.append(",".join(map(_fmt, rows.popleft())))
-                if yield_between_chunks and len(lines) % self.CHUNK == 0:
+                if yield_between_chunks and len(lines) % chunk == 0:
                     time.sleep(0)
             if lines:
                 self._trace.write("\n".join(lines) + "\n")
@@ -116,7 +119,7 @@ class RunRecorder:
             while frames:
                 self._frame_writer.on_message_received(frames.popleft())
                 n += 1
-                if yield_between_chunks and n % self.CHUNK == 0:
+                if yield_between_chunks and n % chunk == 0:
                     time.sleep(0)
             self._trace.flush()
             self._frames.flush()

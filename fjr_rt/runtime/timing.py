@@ -6,6 +6,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -101,6 +102,10 @@ def format_timing(name: str, s: dict) -> str:
     return line
 
 
+#: GIL switch interval of a real-time process, s (see :func:`setup_realtime`)
+GIL_SWITCH_INTERVAL = 1e-4
+
+
 def setup_realtime(priority: int = 50, cpu: int | None = None, lock_memory: bool = True) -> dict:
     """Ask for SCHED_FIFO, CPU affinity, locked memory and a frozen GC; report what was granted.
 
@@ -133,4 +138,8 @@ def setup_realtime(priority: int = 50, cpu: int | None = None, lock_memory: bool
     gc.collect()
     gc.freeze()
     granted["gc"] = "frozen after start-up"
+    # a thread that holds the GIL (the recorder's writer) must hand it to the cycle within
+    # this time when the cycle asks for it (Python's default: 5 ms, five periods)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+    granted["gil"] = f"switch interval {sys.getswitchinterval() * 1e6:.0f} us"
     return granted
