@@ -120,6 +120,72 @@ def test_same_seed_same_results_with_one_worker(tiny_run, tmp_path, console_scri
         (ref / "best_gains.yaml").read_text().split("# Made by")[0]
 
 
+def test_concurrent_trials_equal_sequential_trials(tiny_run, tmp_path, console_script,
+                                                  subprocess_env):
+    # the default runs the trials side by side (fjr_rt.tuning.pool); one after the other
+    # must give the same records, bit for bit
+    ref, _ = tiny_run
+    out = tmp_path / "sequential"
+    _run(console_script, subprocess_env, "--algo", "both", "--trials", "2", "--workers", "2",
+         "--sequential", "--out", str(out), *TINY)
+    assert _trials(out) == _trials(ref)
+    doc = json.loads((ref / "results.json").read_text())
+    assert doc["sessions"][-1]["backend"].endswith("(concurrent trials)")
+
+
+def test_pooled_objective_hands_each_trial_its_own_rows():
+    from fjr_rt.tuning.pool import PooledObjective
+
+    calls = []
+
+    class Sum:
+        workers = 1
+
+        def __call__(self, X):
+            calls.append(len(X))
+            return X.sum(axis=1)
+
+    pool = PooledObjective(Sum())
+    got = {}
+
+    def job(i):
+        def run(obj):
+            out = []
+            for r in range(3 + i):  # jobs of different lengths
+                X = np.full((i + 1, 2), float(10 * i + r))
+                out.append(obj(X).tolist())
+            return out
+        return run
+
+    pool.serve([job(i) for i in range(3)], lambda i, res: got.__setitem__(i, res))
+    for i in range(3):
+        assert got[i] == [[2.0 * (10 * i + r)] * (i + 1) for r in range(3 + i)]
+    # rounds: all three jobs together while they all run, then the longer ones alone
+    assert calls == [6, 6, 6, 5, 3]
+
+
+def test_pooled_objective_stops_every_trial_when_one_fails():
+    from fjr_rt.tuning.pool import PooledObjective
+
+    class Ident:
+        workers = 1
+
+        def __call__(self, X):
+            return X[:, 0]
+
+    def good(obj):
+        while True:
+            obj(np.ones((1, 1)))
+
+    def bad(obj):
+        obj(np.ones((1, 1)))
+        raise RuntimeError("trial failed")
+
+    pool = PooledObjective(Ident())
+    with pytest.raises(RuntimeError, match="trial failed"):
+        pool.serve([good, bad, good], lambda i, res: None)
+
+
 def test_resume_continues_and_keeps_finished_trials(tiny_run, tmp_path, console_script,
                                                     subprocess_env):
     ref, _ = tiny_run
@@ -148,7 +214,8 @@ def test_ctrl_c_keeps_finished_trials_and_resume_completes(tmp_path, console_scr
                                                           subprocess_env):
     out = tmp_path / "sigint"
     args = ["--algo", "both", "--trials", "40", "--out", str(out), "--workers", "1",
-            "--particles", "4", "--iterations", "3", "--horizon", "0.5", "--seed", "3"]
+            "--particles", "4", "--iterations", "3", "--horizon", "0.5", "--seed", "3",
+            "--sequential"]
     proc = subprocess.Popen([console_script("fjr-tune"), *args], env=subprocess_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     results = out / "results.json"
@@ -173,6 +240,25 @@ def test_ctrl_c_keeps_finished_trials_and_resume_completes(tmp_path, console_scr
     done = _trials(out)
     assert len(done) == 80
     assert all(done[k] == v for k, v in kept.items())
+
+
+def test_ctrl_c_stops_concurrent_trials_and_resume_completes(tmp_path, console_script,
+                                                            subprocess_env):
+    out = tmp_path / "sigint-concurrent"
+    args = ["--algo", "pso", "--trials", "6", "--out", str(out), "--workers", "1",
+            "--particles", "4", "--iterations", "400", "--horizon", "0.5", "--seed", "3"]
+    proc = subprocess.Popen([console_script("fjr-tune"), *args], env=subprocess_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    results = out / "results.json"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not results.exists():
+        time.sleep(0.02)
+    time.sleep(1.0)  # mid-run: 6 x 1604 evaluations of 0.5 s take far longer
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "finished trial(s) kept" in err and "Traceback" not in err
+    assert _trials(out) == {}
 
 
 # ---- configuration ---------------------------------------------------------------------

@@ -48,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--report-only", action="store_true",
                     help="rebuild table2.md, figures and best_gains.yaml from results.json in --out")
     ap.add_argument("--quiet", action="store_true", help="no progress display")
+    ap.add_argument("--sequential", action="store_true",
+                    help="one trial after the other (default with the paper cost on this machine: "
+                         "all trials side by side, their populations evaluated as one batch; the "
+                         "same results, ~2x faster on 2 cores)")
     ap.add_argument("--no-bus-check", action="store_true",
                     help="skip the final lock-step HIL run of the best gains (default: run it over the "
                          "tuning horizon and require it to equal the offline run bit for bit)")
@@ -220,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
         interrupted = False
         try:
             with objective:
-                study.run(objective, progress, command=command)
+                study.run(objective, progress, command=command,
+                          concurrent=not (args.sequential or args.cluster))
         except KeyboardInterrupt:
             interrupted = True
         finally:

@@ -51,6 +51,7 @@ class Progress:
         self._last_draw = -math.inf
         self._t0: float | None = None
         self._trial: dict[str, Any] | None = None
+        self._running_evals = 0  # evaluations of unfinished concurrent trials
 
     # -- study events -------------------------------------------------------------------
     def start(self, plan) -> None:
@@ -92,8 +93,27 @@ class Progress:
             self._last_draw = now
         return None
 
+    def concurrent(self, evals_running: int, trials_running: int) -> None:
+        """Trials running side by side (:mod:`fjr_rt.tuning.pool`): ``evals_running``
+        evaluations done so far by the unfinished ones."""
+        self._trial = None
+        self._running_evals = int(evals_running)
+        now = self.clock()
+        line = f"{trials_running} trials running side by side  " + self._status(now)
+        if self.tty:
+            if now - self._last_draw >= self.refresh:
+                pad = max(0, self._width - len(line))
+                self.stream.write("\r" + line + " " * pad)
+                self.stream.flush()
+                self._width = len(line)
+                self._last_draw = now
+        elif now - self._last_draw >= self.log_every:
+            self._write_line(line)
+            self._last_draw = now
+
     def end_trial(self, rec: dict) -> None:
         self.done_evals += int(rec["nfev"])
+        self._running_evals = max(0, self._running_evals - int(rec["nfev"]))
         a = rec["algo"]
         self.best[a] = min(self.best.get(a, math.inf), float(rec["best_cf"]))
         self._trial = None
@@ -112,7 +132,7 @@ class Progress:
 
     # -- rendering -------------------------------------------------------------------------
     def _evals_now(self) -> int:
-        return self.done_evals + (self._trial["nfev"] if self._trial else 0)
+        return self.done_evals + (self._trial["nfev"] if self._trial else self._running_evals)
 
     def _rate(self, now) -> float | None:
         el = now - self._t0 if self._t0 is not None else 0.0

@@ -636,8 +636,15 @@ class Study:
         atomic_write_text(self.results_path, json.dumps(self.document(), indent=1) + "\n")
 
     # -- running --------------------------------------------------------------------------
-    def run(self, objective, progress=None, command: str | None = None) -> list[dict]:
-        """Run the planned trials (each saved as soon as it ends); returns the new records."""
+    def run(self, objective, progress=None, command: str | None = None,
+            concurrent: bool = False) -> list[dict]:
+        """Run the planned trials (each saved as soon as it ends); returns the new records.
+
+        ``concurrent``: all planned trials side by side, their populations evaluated as one
+        batch (:mod:`fjr_rt.tuning.pool`; same results as one after the other). Not for an
+        objective with per-trial state (the robust cost's ensembles)."""
+        if concurrent and not hasattr(objective, "begin"):
+            return self._run_concurrent(objective, progress, command)
         plan = self.plan()
         new: list[dict] = []
         session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "workers": objective.workers,
@@ -663,6 +670,54 @@ class Study:
                 self.save()
                 if progress is not None:
                     progress.end_trial(rec)
+        finally:
+            session["wall_time_s"] = time.perf_counter() - t0
+            self.session_wall = session["wall_time_s"]
+            if progress is not None:
+                progress.close()
+            self.save()
+        return new
+
+    def _run_concurrent(self, objective, progress=None, command: str | None = None) -> list[dict]:
+        from .pool import PooledObjective
+
+        plan = self.plan()
+        new: list[dict] = []
+        pool = PooledObjective(objective)
+        session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "workers": objective.workers,
+                   "backend": type(objective).__name__ + " (concurrent trials)",
+                   "command": command or self.command,
+                   "planned": [f"{a}:{k}" for a, k in plan], "trials_run": 0, "wall_time_s": 0.0}
+        self.sessions.append(session)
+        self.save()
+        if progress is not None:
+            progress.start([(a, k, self.settings.budget(a)) for a, k in plan])
+        nfev = [0] * len(plan)
+        finished = [False] * len(plan)
+
+        def job(i: int, algo: str, k: int):
+            def callback(partial) -> None:
+                nfev[i] = int(partial.nfev)
+                if progress is not None and i == min(j for j, f in enumerate(finished) if not f):
+                    progress.concurrent(sum(n for n, f in zip(nfev, finished) if not f),
+                                        finished.count(False))
+                return None
+            return lambda trial_objective: run_trial(algo, k, self.settings, trial_objective,
+                                                     callback)
+
+        def on_done(i: int, rec: dict) -> None:
+            finished[i] = True
+            self.trials.append(rec)
+            new.append(rec)
+            session["trials_run"] += 1
+            session["wall_time_s"] = time.perf_counter() - t0
+            self.save()
+            if progress is not None:
+                progress.end_trial(rec)
+
+        t0 = time.perf_counter()
+        try:
+            pool.serve([job(i, a, k) for i, (a, k) in enumerate(plan)], on_done)
         finally:
             session["wall_time_s"] = time.perf_counter() - t0
             self.session_wall = session["wall_time_s"]
