@@ -11,7 +11,11 @@ Mutation operators (AST, one at a time, inside the listed functions): arithmetic
 boolean (and or, True False), unary minus dropped, ``not`` dropped, an ``if``/``while``
 condition negated, numeric constants (0 -> 1, 1 -> 0, n -> n + 1).
 
-    python tools/mutate.py [--only NAME ...] [--out runs/mutate] [--list]
+    python tools/mutate.py [--only NAME ...] [--index I ...] [--out runs/mutate] [--list]
+
+``--only`` picks modules by name (one module: ``--only plant``); ``--index`` re-runs only the
+mutants with those indices (the ``#I`` of the log and ``index`` in mutants.json; with one
+``--only`` module), e.g. to show that a new test kills a survivor.
 
 Writes ``OUT/mutants.json`` (every mutant and its fate) and ``OUT/summary.md`` (score per
 module, the survivors). Known equivalent mutants (listed in EQUIVALENT with the reason) are
@@ -46,26 +50,28 @@ class Target:
 
 TARGETS = (
     Target("control laws", "fjr_rt/controller.py",
-           ("_saturate", "_filtered_error_rate", "_outer_pid", "_inner_error", "controller_step_inplace", "theta_norm",
-            "lowpass_coefficient", "trajectory"),
-           ("tests/test_laws.py", "tests/test_closed_loop.py", "-k",
-            "not stiff_reference and not kernel_plant_reproduces")),
+           ("_saturate", "_filtered_error_rate", "_outer_pid", "_outer_ff", "gravity_deflection_lane",
+            "_inner_error", "_step_lane", "controller_step_lanes", "controller_step_inplace",
+            "gravity_deflection", "controller_step", "theta_norm", "lowpass_coefficient", "trajectory"),
+           ("tests/test_laws.py", "tests/test_afc_ff.py", "tests/test_closed_loop.py", "-k",
+            "not stiff_reference and not kernel_plant_reproduces and not lockstep")),
     Target("fuzzy system", "fjr_rt/fuzzy.py", (),
            ("tests/test_laws.py", "tests/test_fuzzy.py", "-k", "afc or spot or closed_form or transposed or 3_iA")),
     Target("plant derivative", "plant_emulator/dynamics.py",
-           ("voltage_pulse", "motor_voltage", "derivatives"),
-           ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or voltage_saturation_and_pulse")),
+           ("voltage_pulse", "motor_voltage", "_motor_voltage_lanes", "derivatives_lane", "derivatives"),
+           ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or kernel_voltage")),
     Target("E2E check", "fjr_rt/protocol/e2e.py", (), ("tests/test_protocol_e2e.py",)),
     Target("codec", "fjr_rt/protocol/codec.py", ("_raw_bounds", "_layout", "to_physical", "is_integer", "mask"),
            ("tests/test_protocol_codec.py", "-k", "equals_cantools or raw_bounds or clamps or out_of_range "
-            "or bit_identical or rows_match")),
-    Target("PSO operators", "fjr_rt/tuning/pso.py", ("_apply_boundary", "inertia_weight", "acceleration_coefficients"),
+            "or bit_identical or rows_match or widest")),
+    Target("PSO operators", "fjr_rt/tuning/pso.py",
+           ("_apply_boundary", "_check_iter", "inertia_weight", "acceleration_coefficients"),
            ("tests/test_optimizers.py", "-k", "boundary or inertia or acceleration or schedule or reference_implementation "
             "or reflect or never_leave or on_the_walls")),
     Target("GA operators", "fjr_rt/tuning/ga.py",
            ("_tournament", "_sbx", "_blend", "_polynomial_mutation", "_gaussian_mutation"),
            ("tests/test_optimizers.py", "-k",
-            "ga_next or ga_positions or ga_other or ga_sphere or same_seed or ga_tournament or sbx")),
+            "ga_next or ga_positions or ga_other or ga_sphere or same_seed or ga_tournament or sbx or scalar")),
 )
 
 #: (module path, source line, description) -> why the mutant cannot change behaviour; a 4th item,
@@ -73,16 +79,25 @@ TARGETS = (
 _KNOT = "the two branches agree at the knot, exactly in float64 (the membership is continuous there)"
 _CLAMP = ("the walk stops one or two counts past the bit range at most, and the return clamps to the "
           "bit range (max(lo, lo_bits) / min(hi, hi_bits)): the same bounds")
+_TIE = "at the tie the limit assigns the value the variable already has"
 _WALK_LO = "while (lo - 1) * scale + offset >= minimum and lo - 1 >= lo_bits:"
 _WALK_HI = "while (hi + 1) * scale + offset <= maximum and hi + 1 <= hi_bits:"
 EQUIVALENT: dict[tuple[str, ...], str] = {
-    ("fjr_rt/controller.py", "if u > umax:", "> -> >="): "at u == umax both branches return umax",
-    ("fjr_rt/controller.py", "if u < -umax:", "< -> <="): "at u == -umax both branches return -umax",
-    ("fjr_rt/fuzzy.py", "if x <= -1.0:", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
-    ("fjr_rt/fuzzy.py", "if x <= -0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
-    ("fjr_rt/fuzzy.py", "if x <= 0.0:", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = 0)",
-    ("fjr_rt/fuzzy.py", "if x <= 0.5:", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
-    ("fjr_rt/fuzzy.py", "if x <= 1.0:", "<= -> <"): _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
+    ("fjr_rt/controller.py", "u = umax if u > umax else u", "> -> >="): "at u == umax both branches give umax",
+    ("fjr_rt/controller.py", "return -umax if u < -umax else u", "< -> <="): "at u == -umax both branches give -umax",
+    ("fjr_rt/controller.py", "if cp[C_ANTI_WINDUP, lane] == 0.0 or sat == 0.0 or sat * err < 0.0:", "< -> <="):
+        "at E == 0 the integrator adds ts * 0 = 0 either way (its sum is never -0.0)",
+    ("fjr_rt/controller.py", "if u > u_prev + du_max:", "> -> >="): _TIE + " (u = u_prev + du_max)",
+    ("fjr_rt/controller.py", "elif u < u_prev - du_max:", "< -> <="): _TIE + " (u = u_prev - du_max)",
+    ("fjr_rt/controller.py", "if th > box:", "> -> >="): _TIE + " (th = box)",
+    ("fjr_rt/controller.py", "elif th < -box:", "< -> <="): _TIE + " (th = -box)",
+    ("fjr_rt/fuzzy.py", "return 1.0 if x <= -1.0 else r", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
+    ("fjr_rt/fuzzy.py", "r = 1.0 - 2.0 * (x + 1.0) ** 2 if x <= -0.5 else r", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
+    ("fjr_rt/fuzzy.py", "r = 2.0 * x * x if x <= 0.0 else 0.0", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = +-0)",
+    ("fjr_rt/fuzzy.py", "return 0.0 if (x <= 0.0 or x != x) else r", "<= -> <"): _KNOT + " (r = 2 x^2 = 0 at x = +-0)",
+    ("fjr_rt/fuzzy.py", "r = 2.0 * x * x if x <= 0.5 else r", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
+    ("fjr_rt/fuzzy.py", "r = 1.0 - 2.0 * (x - 1.0) ** 2 if x <= 1.0 else 1.0", "<= -> <"):
+        _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
     ("plant_emulator/dynamics.py", "if u > umax:", "> -> >="): "at u == umax both branches give umax",
     ("plant_emulator/dynamics.py", "elif u < -umax:", "< -> <="): "at u == -umax both branches give -umax",
     ("fjr_rt/protocol/codec.py", "while lo * scale + offset < minimum:", "< -> <="):
@@ -93,6 +108,11 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/protocol/codec.py", _WALK_LO, "1 -> 0", 56): _CLAMP + " (lo - 0 >= lo_bits)",
     ("fjr_rt/protocol/codec.py", _WALK_HI, "+ -> -", 51): _CLAMP + " (hi - 1 <= hi_bits)",
     ("fjr_rt/protocol/codec.py", _WALK_HI, "1 -> 0", 56): _CLAMP + " (hi + 0 <= hi_bits)",
+    ("fjr_rt/protocol/codec.py", "return self.scale == 1 and self.offset == 0", "1 -> 0"):
+        "cantools gives scale 1 / offset 0 as the ints 1 and 0, so to_physical's raw * 1 + 0 is the same int; "
+        "the encoder's v / 1 and floor(v + 0.5) are exact below 2^53, and the E2E layout (crc 0|8, counter "
+        "8|4, DLC 8) leaves at most 52 data bits, the value clamped to them first "
+        "(test_widest_integer_signals_are_exact_like_cantools)",
     ("fjr_rt/tuning/pso.py", "out = (x < lb) | (x > ub)  # components on or inside the walls are untouched", "< -> <="):
         "reflect of a component on the lower wall: k = 0, y = 0, so x stays lb and v is kept",
     ("fjr_rt/tuning/ga.py", "do_pair = gen.random(n) < prob", "< -> <="):
@@ -101,6 +121,13 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
         "differs only when a uniform draw equals var_prob exactly (probability 2^-53)",
     ("fjr_rt/tuning/ga.py", "swap = gen.random((n, d)) < 0.5", "< -> <="):
         "differs only when a uniform draw is exactly 0.5 (probability 2^-53)",
+    ("fjr_rt/tuning/ga.py", "return np.where(u <= 1.0 / alpha, ua ** e1, (1.0 / (2.0 - ua)) ** e1)", "<= -> <"):
+        "differs only when a uniform draw equals 1 / alpha exactly (probability ~2^-53), where both "
+        "branches are 1 (u alpha = 1)",
+    ("fjr_rt/tuning/ga.py", "mask = gen.random((n, d)) < prob", "< -> <="):
+        "differs only when a uniform draw equals prob exactly (probability 2^-53)",
+    ("fjr_rt/tuning/ga.py", "lo = u < 0.5", "< -> <="):
+        "differs only when a uniform draw is exactly 0.5 (probability 2^-53), where both branches give dq = 0",
 }
 
 
@@ -129,6 +156,7 @@ class Mutant:
     status: str = "pending"  # killed | survived | timeout | equivalent
     seconds: float = 0.0
     reason: str = ""
+    killed_by: str = ""  # the first failing test
 
 
 def _in_functions(tree: ast.Module, names: tuple[str, ...]):
@@ -242,9 +270,23 @@ def mutated_source(tree: ast.Module, action) -> str:
 
 
 # ---- running ---------------------------------------------------------------------------------
-def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[str, float]:
-    """Fork; in the child import the (mutated) copy and run pytest. 'killed' | 'survived' | 'timeout'."""
+class _FirstFailure:
+    """pytest plugin: the node id of the first failing test."""
+
+    def __init__(self) -> None:
+        self.nodeid = ""
+
+    def pytest_runtest_logreport(self, report) -> None:
+        if report.failed and not self.nodeid:
+            self.nodeid = report.nodeid
+
+
+def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[str, float, str]:
+    """Fork; in the child import the (mutated) copy and run pytest.
+    ('killed' | 'survived' | 'timeout', seconds, the first failing test or '')."""
     t0 = time.perf_counter()
+    note = copy_root / ".first-failure"
+    note.unlink(missing_ok=True)
     pid = os.fork()
     if pid == 0:  # child
         try:
@@ -254,22 +296,35 @@ def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[
             os.dup2(devnull, 2)
             import pytest
 
+            first = _FirstFailure()
             code = pytest.main(["-x", "-q", "-p", "no:cacheprovider", "--no-header", "-o", "addopts=",
-                                "-p", "no:randomly", *tests])
+                                "-p", "no:randomly", *tests], plugins=[first])
+            note.write_text(first.nodeid)
             os._exit(int(code))
         except BaseException:  # noqa: BLE001
             os._exit(99)
     end = time.monotonic() + timeout
-    while True:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            code = os.waitstatus_to_exitcode(status)
-            return ("survived" if code == 0 else "killed"), time.perf_counter() - t0
-        if time.monotonic() > end:
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-            return "timeout", time.perf_counter() - t0
-        time.sleep(0.01)
+    try:
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                code = os.waitstatus_to_exitcode(status)
+                by = note.read_text() if note.exists() else ""
+                return ("survived" if code == 0 else "killed"), time.perf_counter() - t0, by
+            if time.monotonic() > end:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return "timeout", time.perf_counter() - t0, ""
+            time.sleep(0.01)
+    except BaseException:  # Ctrl-C or kill -TERM: the child goes with us
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise
+
+
+def _terminate(signum, frame):
+    """kill -TERM (a background run ignores Ctrl-C): stop like Ctrl-C, removing the copy."""
+    raise SystemExit(128 + signum)
 
 
 def make_copy() -> Path:
@@ -285,12 +340,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="*", help="target names (substrings), e.g. 'control' 'GA'")
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "mutate")
+    ap.add_argument("--index", nargs="*", type=int, help="only these mutant indices (of the one --only module)")
     ap.add_argument("--list", action="store_true", help="only list the mutants")
     ap.add_argument("--timeout-factor", type=float, default=5.0)
     args = ap.parse_args(argv)
     os.environ["NUMBA_DISABLE_JIT"] = "1"
+    signal.signal(signal.SIGTERM, _terminate)
     sys.dont_write_bytecode = True  # every mutant is imported from source
     targets = [t for t in TARGETS if not args.only or any(o.lower() in t.name.lower() for o in args.only)]
+    if not targets:
+        ap.error(f"--only {' '.join(args.only)}: no such module (modules: {', '.join(t.name for t in TARGETS)})")
+    if args.index and len(targets) != 1:
+        ap.error("--index needs exactly one module (--only NAME)")
     root = make_copy()
     sys.path.insert(0, str(root))
     sys.path.insert(0, str(root / "tests"))
@@ -305,14 +366,16 @@ def main(argv: list[str] | None = None) -> int:
         pass
     args.out.mkdir(parents=True, exist_ok=True)
     results: list[Mutant] = []
+    wall: dict[str, float] = {}
     t_all = time.perf_counter()
     try:
         for target in targets:
+            t_target = time.perf_counter()
             src_path = root / target.path
             original = src_path.read_text()
             tree = ast.parse(original)
             lines = original.splitlines()
-            status, base = run_child(root, target.tests, 600.0)
+            status, base, _ = run_child(root, target.tests, 600.0)
             if status != "survived":
                 print(f"{target.name}: the tests fail on the unmutated source; skipped", flush=True)
                 continue
@@ -321,6 +384,8 @@ def main(argv: list[str] | None = None) -> int:
             muts = list(sites(tree, target.functions))
             print(f"{target.name}: {len(muts)} mutants, tests {base:.1f} s each", flush=True)
             for i, (node, desc, action) in enumerate(muts):
+                if args.index and i not in args.index:
+                    continue
                 m = Mutant(target.name, target.path, i, node.lineno, node.col_offset, desc,
                            lines[node.lineno - 1].strip())
                 key = (target.path, m.source_line, desc)
@@ -333,28 +398,33 @@ def main(argv: list[str] | None = None) -> int:
                 elif not args.list:
                     src_path.write_text(text)
                     try:
-                        m.status, m.seconds = run_child(root, target.tests, timeout)
+                        m.status, m.seconds, m.killed_by = run_child(root, target.tests, timeout)
                     finally:
                         src_path.write_text(original)
                 results.append(m)
-                if m.status == "survived":
-                    print(f"  SURVIVED {target.path}:{m.line}:{m.col} {desc}   | {m.source_line}", flush=True)
+                if m.status == "survived" or args.index:
+                    by = f"   <- {m.killed_by}" if m.killed_by else ""
+                    print(f"  {m.status.upper()} #{i} {target.path}:{m.line}:{m.col} {desc}   | {m.source_line}{by}",
+                          flush=True)
             done = [m for m in results if m.module == target.name]
             k = sum(m.status in ("killed", "timeout") for m in done)
             n = sum(m.status in ("killed", "timeout", "survived") for m in done)
-            print(f"  {target.name}: {k}/{n} killed", flush=True)
+            wall[target.name] = time.perf_counter() - t_target
+            print(f"  {target.name}: {k}/{n} killed, {wall[target.name]:.0f} s, load {os.getloadavg()[0]:.1f}",
+                  flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     elapsed = time.perf_counter() - t_all
     (args.out / "mutants.json").write_text(json.dumps([asdict(m) for m in results], indent=1) + "\n")
-    lines_md = ["| module | mutants | killed | survived | equivalent | score |", "|---|---|---|---|---|---|"]
+    lines_md = ["| module | mutants | killed | survived | equivalent | score | wall |", "|---|---|---|---|---|---|---|"]
     for target in targets:
         ms = [m for m in results if m.module == target.name]
         k = sum(m.status in ("killed", "timeout") for m in ms)
         s = sum(m.status == "survived" for m in ms)
         e = sum(m.status == "equivalent" for m in ms)
         score = f"{100 * k / (k + s):.1f} %" if k + s else "–"
-        lines_md.append(f"| {target.name} (`{target.path}`) | {len(ms)} | {k} | {s} | {e} | {score} |")
+        secs = f"{wall[target.name]:.0f} s" if target.name in wall else "–"
+        lines_md.append(f"| {target.name} (`{target.path}`) | {len(ms)} | {k} | {s} | {e} | {score} | {secs} |")
     lines_md += ["", f"{elapsed:.0f} s on {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", "", "Survivors:"]
     lines_md += [f"- `{m.path}:{m.line}` {m.description}: `{m.source_line}`" for m in results if m.status == "survived"]
     lines_md += ["", "Equivalent:"]
