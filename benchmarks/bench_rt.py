@@ -81,6 +81,43 @@ def read_trace(path: Path) -> tuple[list[str], np.ndarray]:
     return cols, data
 
 
+def cycle_pieces(n: int = 20000) -> None:
+    """The controller cycle's own pieces alone, in this process (µs per call, mean of n)."""
+    import time
+
+    import can
+
+    from fjr_rt.config import load_config
+    from fjr_rt.controller import N_DIAG, controller_step_inplace, initial_state
+    from fjr_rt.sim import kernel_args
+    from plant_emulator.sensors import command_on_bus
+
+    ka = kernel_args(load_config(case=1))
+    st, z = initial_state(), np.zeros(2)
+    th, thm, ia, u, ub = z.copy(), z.copy(), z.copy(), z.copy(), z.copy()
+    thd, diag = np.array([0.1, 0.2]), np.zeros((2, N_DIAG))
+    bus = can.Bus(interface="udp_multicast", channel="239.255.77.7", port=41077, fd=True,
+                  receive_own_messages=False)
+    msg = can.Message(arbitration_id=0x10, data=bytes(16), is_extended_id=False, is_fd=True)
+    pieces = {
+        "controller_step_inplace": lambda: controller_step_inplace(ka.kind, st, th, thm, ia, thd, ka.cp, u, diag),
+        "command_on_bus (quantize)": lambda: command_on_bus(u, ka.q, True, ub),
+        "can.Message(...)": lambda: can.Message(arbitration_id=0x10, data=bytes(16), is_extended_id=False,
+                                                is_fd=True, bitrate_switch=True, timestamp=time.time(),
+                                                channel="udp0", is_rx=False),
+        "udp_multicast bus.send": lambda: bus.send(msg),
+    }
+    try:
+        for name, fn in pieces.items():
+            fn()
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            print(f"cycle piece {name:<28s} {(time.perf_counter() - t0) / n * 1e6:7.2f} us per call (alone)")
+    finally:
+        bus.shutdown()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0)
@@ -88,6 +125,8 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="YAML overlay for both processes (e.g. a vcan0 bus)")
     ap.add_argument("--no-cyclictest", action="store_true")
     ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
+    ap.add_argument("--pieces", action="store_true",
+                    help="also time the controller cycle's pieces alone (step, quantize, message, send)")
     args = ap.parse_args(argv)
 
     hil = Path(sys.executable).with_name("fjr-hil")
@@ -128,6 +167,8 @@ def main(argv=None) -> int:
                   f"max {ct[3]:8.1f} us  (load average {load()})")
             print(f"ratio controller / cyclictest: p50 {l50 / max(ct[0], 1):.2f}  p99 "
                   f"{l99 / max(ct[1], 1):.2f} (target <= 2)  p99.9 {l999 / max(ct[2], 1):.2f}")
+    if args.pieces:
+        cycle_pieces()
     return 0
 
 

@@ -153,6 +153,34 @@ def batch_vs_scalar(cfg, args) -> None:
 OPS_PER_PERIOD = 1500
 
 
+def time_split(args) -> None:
+    """Where the batch kernel's time goes: CPU ns per simulated period and lane (16-lane
+    blocks, one thread) by controller kind and RK4 substeps (case 2, quantized)."""
+    import dataclasses
+
+    import numba
+
+    from fjr_rt.config import load_config
+    from fjr_rt.sim import SIMD_LANES, evaluate_batch, kernel_args
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        for kind, substeps in (("afc", 2), ("afc", 1), ("afc", 4), ("cascade_pd", 2), ("cascade_pd", 1)):
+            cfg = load_config(case=2)
+            cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, kind=kind))
+            ka = kernel_args(cfg)
+            n = 2 * SIMD_LANES
+            rows = (np.tile(ka.x0, (n, 1)), np.tile(ka.p, (n, 1)), np.tile(ka.cp, (n, 1)), ka.kind,
+                    ka.steps, substeps, ka.q, ka.quant, ka.amp, ka.half_period)
+            evaluate_batch(*rows, lanes=SIMD_LANES)
+            t = best_of(lambda rows=rows: evaluate_batch(*rows, lanes=SIMD_LANES), 3, time.process_time)
+            print(f"split     {kind:<10s} {substeps} substep(s): {t / n / ka.steps * 1e9:6.0f} ns (CPU) "
+                  f"per simulated period and lane")
+    finally:
+        numba.set_num_threads(threads)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=10, help="kernel timings, best of N")
@@ -162,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--candidates", type=int, default=48, help="batch vs scalar: candidates")
     ap.add_argument("--lanes", default="4,8,16", help="batch vs scalar: lane widths (comma list)")
     ap.add_argument("--no-ref", action="store_true", help="skip the scipy reference timing")
+    ap.add_argument("--split", action="store_true",
+                    help="also: the batch kernel's time by controller kind and substeps")
     args = ap.parse_args(argv)
 
     import numba
@@ -203,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{t_ref / t_kernel:.0f} x (bare)")
 
     batch_vs_scalar(cfg, args)
+    if args.split:
+        time_split(args)
 
     gains = np.column_stack([np.linspace(10, 400, 20), np.linspace(1, 250, 20), np.linspace(1, 19, 20)])
     cost_of_gains(cfg, gains[:2])  # warm-up of the batch kernel

@@ -20,7 +20,7 @@ import pytest
 from fjr_rt.config import ConfigError, load_config, read_yaml
 
 TINY = ["--particles", "5", "--iterations", "4", "--horizon", "1", "--seed", "7"]
-VOLATILE = ("wall_time_s", "evals_per_s", "workers")
+VOLATILE = ("wall_time_s", "evals_per_s", "workers", "side_by_side")
 
 
 def _run(console_script, env, *args, timeout=120, check=True):
@@ -131,6 +131,10 @@ def test_concurrent_trials_equal_sequential_trials(tiny_run, tmp_path, console_s
     assert _trials(out) == _trials(ref)
     doc = json.loads((ref / "results.json").read_text())
     assert doc["sessions"][-1]["backend"].endswith("(concurrent trials)")
+    # each record holds its share of the shared wall time: the shares add up to the session's
+    shares = sum(t["wall_time_s"] for t in doc["trials"])
+    assert all(t["side_by_side"] == 4 for t in doc["trials"])
+    assert shares <= doc["sessions"][-1]["wall_time_s"] * 1.0001
 
 
 def test_pooled_objective_hands_each_trial_its_own_rows():

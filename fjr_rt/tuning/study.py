@@ -547,7 +547,7 @@ def run_trial(algo: str, trial: int, settings: TuningSettings, objective,
 
 
 #: fields of a trial record that depend on the machine, not on the seed
-NONDETERMINISTIC_FIELDS = ("wall_time_s", "evals_per_s", "workers")
+NONDETERMINISTIC_FIELDS = ("wall_time_s", "evals_per_s", "workers", "side_by_side")
 
 
 class Study:
@@ -702,8 +702,15 @@ class Study:
                     progress.concurrent(sum(n for n, f in zip(nfev, finished) if not f),
                                         finished.count(False))
                 return None
-            return lambda trial_objective: run_trial(algo, k, self.settings, trial_objective,
-                                                     callback)
+            def run(trial_objective) -> dict:
+                rec = run_trial(algo, k, self.settings, trial_objective, callback)
+                # the trials shared the machine: each record gets its share of the wall time
+                # (the study's wall time is the session's), so the report's totals add up
+                rec["side_by_side"] = len(plan)
+                rec["wall_time_s"] = rec["wall_time_s"] / len(plan)
+                rec["evals_per_s"] = (rec["nfev"] / rec["wall_time_s"]) if rec["wall_time_s"] > 0 else None
+                return rec
+            return run
 
         def on_done(i: int, rec: dict) -> None:
             finished[i] = True
