@@ -53,6 +53,7 @@ import can
 import numpy as np
 
 from .config import ConfigError
+from .runtime.busio import BusWrapper
 
 RATE_KEYS = ("drop", "dup", "reorder", "delay", "corrupt", "extra")
 DIRECTIONS = ("tx", "rx")
@@ -170,7 +171,7 @@ def parse_fault_spec(text: str) -> FaultSpec:
     return FaultSpec(tx=per["tx"], rx=per["rx"], text=text, **opts)
 
 
-class FaultInjectingBus(can.BusABC):
+class FaultInjectingBus(BusWrapper):
     """A python-can bus wrapping ``bus`` that injects the faults of ``spec``.
 
     Single-threaded use (as the HIL nodes do): held frames are released from inside
@@ -197,33 +198,13 @@ class FaultInjectingBus(can.BusABC):
         self._ready: deque[can.Message] = deque()
         super().__init__(channel=self.channel_info, **kwargs)
 
-    # -- pass-through ----------------------------------------------------------------
-    @property
-    def state(self) -> can.BusState:
-        return self.bus.state
-
-    @state.setter
-    def state(self, new_state: can.BusState) -> None:
-        self.bus.state = new_state
-
-    def fileno(self) -> int:
-        return self.bus.fileno()
-
-    def flush_tx_buffer(self) -> None:
-        self.bus.flush_tx_buffer()
-
-    def shutdown(self) -> None:
-        if self._is_shutdown:
-            return
-        try:  # frames still held on the way out are sent (a late frame, not a lost one)
-            for msg in self._pending_tx():
-                try:
-                    self.bus.send(msg)
-                except (can.CanError, OSError, ValueError):
-                    self.release_errors += 1
-        finally:
-            super().shutdown()
-            self.bus.shutdown()
+    def _before_shutdown(self) -> None:
+        # frames still held on the way out are sent (a late frame, not a lost one)
+        for msg in self._pending_tx():
+            try:
+                self.bus.send(msg)
+            except (can.CanError, OSError, ValueError):
+                self.release_errors += 1
 
     # -- statistics ------------------------------------------------------------------
     def stats(self) -> dict:

@@ -21,6 +21,41 @@ DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
 
 
+class BusWrapper(can.BusABC):
+    """A python-can bus that wraps another, ``self.bus`` (set by the subclass before
+    ``BusABC.__init__``): its state, file descriptor, transmit-buffer flush and shutdown pass
+    through. Subclasses implement ``send`` and ``_recv_internal``; work that must happen before
+    the wrapped bus shuts down goes in :meth:`_before_shutdown`."""
+
+    bus: can.BusABC
+
+    @property
+    def state(self) -> can.BusState:
+        return self.bus.state
+
+    @state.setter
+    def state(self, new_state: can.BusState) -> None:
+        self.bus.state = new_state
+
+    def fileno(self) -> int:
+        return self.bus.fileno()
+
+    def flush_tx_buffer(self) -> None:
+        self.bus.flush_tx_buffer()
+
+    def _before_shutdown(self) -> None:
+        """Called once, before the wrapped bus shuts down (default: nothing)."""
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        try:
+            self._before_shutdown()
+        finally:
+            super().shutdown()
+            self.bus.shutdown()
+
+
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """python-can's bus options (can.cli) and ``--bus CHANNEL`` as the project's alias."""
     can.cli.add_bus_arguments(parser, group_title="bus arguments (python-can)")

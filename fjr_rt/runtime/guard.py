@@ -31,6 +31,8 @@ from collections.abc import Callable, Iterable
 
 import can
 
+from .busio import BusWrapper
+
 #: How many distinct foreign IDs are kept (with their counts) as a sample.
 FOREIGN_SAMPLE = 16
 #: Frames sent and not yet seen as echoes, remembered for echo matching (udp_multicast).
@@ -72,7 +74,7 @@ def peek_udp_id(data: bytes) -> tuple[int, bool] | None:
     return fid, flag == 0xC3
 
 
-class GuardedBus(can.BusABC):
+class GuardedBus(BusWrapper):
     """A python-can bus wrapping ``bus``: early ID filtering, interface-level rejects, echoes.
 
     ``accept_ids``: the protocol's 11-bit IDs (frames the node reads, and its own IDs, so
@@ -107,27 +109,6 @@ class GuardedBus(can.BusABC):
             except Exception:  # noqa: BLE001 - an interface without filters: filtered here
                 pass
             self.kernel_filter = bool(getattr(self.bus, "_is_filtered", False))
-
-    # -- pass-through ----------------------------------------------------------------
-    @property
-    def state(self) -> can.BusState:
-        return self.bus.state
-
-    @state.setter
-    def state(self, new_state: can.BusState) -> None:
-        self.bus.state = new_state
-
-    def fileno(self) -> int:
-        return self.bus.fileno()
-
-    def flush_tx_buffer(self) -> None:
-        self.bus.flush_tx_buffer()
-
-    def shutdown(self) -> None:
-        if self._is_shutdown:
-            return
-        super().shutdown()
-        self.bus.shutdown()
 
     @property
     def _is_shutdown(self) -> bool:  # shut down when the wrapped bus is (no warning at exit)

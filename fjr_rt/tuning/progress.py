@@ -84,13 +84,7 @@ class Progress:
         t["nit"] = int(partial.nit)
         t["nfev"] = int(partial.nfev)
         t["best"] = float(partial.fun)
-        now = self.clock()
-        if self.tty:
-            if now - self._last_draw >= self.refresh:
-                self._draw(now)
-        elif now - self._last_draw >= self.log_every:
-            self._write_line(self._status(now))
-            self._last_draw = now
+        self._show(self.clock())
         return None
 
     def concurrent(self, evals_running: int, trials_running: int) -> None:
@@ -98,18 +92,7 @@ class Progress:
         evaluations done so far by the unfinished ones."""
         self._trial = None
         self._running_evals = int(evals_running)
-        now = self.clock()
-        line = f"{trials_running} trials running side by side  " + self._status(now)
-        if self.tty:
-            if now - self._last_draw >= self.refresh:
-                pad = max(0, self._width - len(line))
-                self.stream.write("\r" + line + " " * pad)
-                self.stream.flush()
-                self._width = len(line)
-                self._last_draw = now
-        elif now - self._last_draw >= self.log_every:
-            self._write_line(line)
-            self._last_draw = now
+        self._show(self.clock(), f"{trials_running} trials running side by side  ")
 
     def end_trial(self, rec: dict) -> None:
         self.done_evals += int(rec["nfev"])
@@ -158,8 +141,18 @@ class Progress:
         return (f"{t['algo']} trial {t['trial'] + 1}{of}  iter {t['nit']:>3d}/{t['iterations']}  "
                 f"best {t['best']:.6g}{sb}  {rate}  ETA {format_duration(self._eta(now))}")
 
-    def _draw(self, now) -> None:
-        line = self._status(now)
+    def _show(self, now, prefix: str = "") -> None:
+        """The status line, rewritten in place on a terminal (at most every ``refresh`` s),
+        else a plain line every ``log_every`` s."""
+        if self.tty:
+            if now - self._last_draw >= self.refresh:
+                self._draw(now, prefix)
+        elif now - self._last_draw >= self.log_every:
+            self._write_line(prefix + self._status(now))
+            self._last_draw = now
+
+    def _draw(self, now, prefix: str = "") -> None:
+        line = prefix + self._status(now)
         pad = max(0, self._width - len(line))
         self.stream.write("\r" + line + " " * pad)
         self.stream.flush()

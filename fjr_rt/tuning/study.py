@@ -566,6 +566,8 @@ class Study:
         self.started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
         self.session_wall = 0.0
         self.sessions: list[dict] = []
+        self._session_new: list[dict] = []  # records of the running session
+        self._session_t0 = 0.0  # its start, perf_counter s
 
     # -- persistence ------------------------------------------------------------------
     def load(self, resume: bool, force: bool = False) -> int:
@@ -646,15 +648,7 @@ class Study:
         if concurrent and not hasattr(objective, "begin"):
             return self._run_concurrent(objective, progress, command)
         plan = self.plan()
-        new: list[dict] = []
-        session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "workers": objective.workers,
-                   "backend": type(objective).__name__, "command": command or self.command,
-                   "planned": [f"{a}:{k}" for a, k in plan], "trials_run": 0, "wall_time_s": 0.0}
-        self.sessions.append(session)
-        self.save()  # the header (and any kept trials) is on disk from the start
-        if progress is not None:
-            progress.start([(a, k, self.settings.budget(a)) for a, k in plan])
-        t0 = time.perf_counter()
+        session = self._begin_session(plan, objective, type(objective).__name__, progress, command)
         try:
             for algo, k in plan:
                 iters = self.settings.pso.iterations if algo == "pso" else self.settings.ga.generations
@@ -662,46 +656,29 @@ class Study:
                 if progress is not None:
                     progress.begin_trial(algo, k, iters, self.settings.budget(algo))
                     cb = progress.callback
-                rec = run_trial(algo, k, self.settings, objective, cb)
-                self.trials.append(rec)
-                new.append(rec)
-                session["trials_run"] += 1
-                session["wall_time_s"] = time.perf_counter() - t0
-                self.save()
-                if progress is not None:
-                    progress.end_trial(rec)
+                self._trial_done(session, run_trial(algo, k, self.settings, objective, cb), progress)
         finally:
-            session["wall_time_s"] = time.perf_counter() - t0
-            self.session_wall = session["wall_time_s"]
-            if progress is not None:
-                progress.close()
-            self.save()
-        return new
+            self._end_session(session, progress)
+        return self._session_new
 
     def _run_concurrent(self, objective, progress=None, command: str | None = None) -> list[dict]:
         from .pool import PooledObjective
 
         plan = self.plan()
-        new: list[dict] = []
         pool = PooledObjective(objective)
-        session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "workers": objective.workers,
-                   "backend": type(objective).__name__ + " (concurrent trials)",
-                   "command": command or self.command,
-                   "planned": [f"{a}:{k}" for a, k in plan], "trials_run": 0, "wall_time_s": 0.0}
-        self.sessions.append(session)
-        self.save()
-        if progress is not None:
-            progress.start([(a, k, self.settings.budget(a)) for a, k in plan])
+        session = self._begin_session(plan, objective, type(objective).__name__ + " (concurrent trials)",
+                                      progress, command)
         nfev = [0] * len(plan)
         finished = [False] * len(plan)
 
         def job(i: int, algo: str, k: int):
             def callback(partial) -> None:
                 nfev[i] = int(partial.nfev)
-                if progress is not None and i == min(j for j, f in enumerate(finished) if not f):
+                if progress is not None and i == finished.index(False):
                     progress.concurrent(sum(n for n, f in zip(nfev, finished) if not f),
                                         finished.count(False))
                 return None
+
             def run(trial_objective) -> dict:
                 rec = run_trial(algo, k, self.settings, trial_objective, callback)
                 # the trials shared the machine: each record gets its share of the wall time
@@ -714,25 +691,42 @@ class Study:
 
         def on_done(i: int, rec: dict) -> None:
             finished[i] = True
-            self.trials.append(rec)
-            new.append(rec)
-            session["trials_run"] += 1
-            session["wall_time_s"] = time.perf_counter() - t0
-            self.save()
-            if progress is not None:
-                progress.end_trial(rec)
+            self._trial_done(session, rec, progress)
 
-        t0 = time.perf_counter()
         try:
             pool.serve([job(i, a, k) for i, (a, k) in enumerate(plan)], on_done)
         finally:
-            session["wall_time_s"] = time.perf_counter() - t0
-            self.session_wall = session["wall_time_s"]
-            if progress is not None:
-                progress.close()
-            self.save()
-        return new
+            self._end_session(session, progress)
+        return self._session_new
 
+    # -- one session of runs: its record in results.json, saved after every trial ----------
+    def _begin_session(self, plan, objective, backend: str, progress, command: str | None) -> dict:
+        session = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "workers": objective.workers,
+                   "backend": backend, "command": command or self.command,
+                   "planned": [f"{a}:{k}" for a, k in plan], "trials_run": 0, "wall_time_s": 0.0}
+        self.sessions.append(session)
+        self.save()  # the header (and any kept trials) is on disk from the start
+        if progress is not None:
+            progress.start([(a, k, self.settings.budget(a)) for a, k in plan])
+        self._session_new = []
+        self._session_t0 = time.perf_counter()
+        return session
+
+    def _trial_done(self, session: dict, rec: dict, progress) -> None:
+        self.trials.append(rec)
+        self._session_new.append(rec)
+        session["trials_run"] += 1
+        session["wall_time_s"] = time.perf_counter() - self._session_t0
+        self.save()
+        if progress is not None:
+            progress.end_trial(rec)
+
+    def _end_session(self, session: dict, progress) -> None:
+        session["wall_time_s"] = time.perf_counter() - self._session_t0
+        self.session_wall = session["wall_time_s"]
+        if progress is not None:
+            progress.close()
+        self.save()
 
 def _numba_version() -> str:
     try:
