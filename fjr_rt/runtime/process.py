@@ -21,7 +21,7 @@ from .emulator_node import EmulatorNode
 from .guard import GuardedBus
 from .options import runtime_options
 from .recorder import RunRecorder
-from .timing import setup_realtime
+from .timing import set_gil_switch_interval, setup_realtime
 
 
 def _busload_line() -> str:
@@ -188,6 +188,7 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
             gc.collect()
             gc.freeze()
             granted = {"sched": "not requested", "gc": "frozen after start-up"}
+        granted["gil"] = set_gil_switch_interval()
         rec.event("realtime", **granted)
         print(f"{prog}: {args.mode} on {describe(bcfg)}, record in {out}; "
               + ", ".join(f"{k}: {v}" for k, v in granted.items()), file=sys.stderr, flush=True)

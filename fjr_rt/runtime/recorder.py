@@ -11,7 +11,7 @@ After a kill the files are complete up to the last flush; after a clean stop, co
 The real-time cycle only appends: :meth:`RunRecorder.row` queues the values as they are and
 :meth:`RunRecorder.frame` queues the message; a writer thread formats them (shortest-repr
 CSV, candump lines), writes and flushes every ``flush_interval / 2`` (<= 50 ms by default),
-in small chunks that give the interpreter back to the cycle. Lossless: the queues are
+yielding the interpreter to the cycle every 100 us of formatting. Lossless: the queues are
 unbounded between drains (a drain empties them) and :meth:`close` drains what is left.
 """
 
@@ -52,10 +52,12 @@ def log_channel(channel: str) -> str:
 class RunRecorder:
     """Records of one run (see the module docstring); ``row``/``frame`` are cheap appends."""
 
-    #: items formatted between two yields of the interpreter to the real-time thread: one
-    #: row or frame takes 5-20 us to format, so the cycle waits at most that long for the GIL
-    #: (with 32, up to ~0.5 ms: the p99 of the cycle's compute and period error)
-    CHUNK = 1
+    #: formatting time between two yields of the interpreter to the cycle, s: one row or
+    #: frame takes 5-20 us, so the cycle waits about this long for the GIL (with 32 items
+    #: between yields, as first written, up to ~0.5 ms: the p99 of its compute and period
+    #: error; with one item, a busy lock-step cycle starved the writer, whose record then
+    #: lagged by most of a second)
+    YIELD_AFTER = 1e-4
 
     def __init__(self, out_dir: str | Path, columns: Sequence[str], channel: str = "can0",
                  flush_interval: float = FLUSH_INTERVAL, writer_thread: bool = True) -> None:
@@ -108,19 +110,22 @@ class RunRecorder:
             rows = self._pending_rows
             frames = self._pending_frames
             lines: list[str] = []
-            chunk = self.CHUNK
+            slice_end = time.perf_counter() + self.YIELD_AFTER
+
+            def pace() -> None:
+                nonlocal slice_end
+                if yield_between_chunks and time.perf_counter() >= slice_end:
+                    time.sleep(0)
+                    slice_end = time.perf_counter() + self.YIELD_AFTER
+
             while rows:
                 lines.append(",".join(map(_fmt, rows.popleft())))
-                if yield_between_chunks and len(lines) % chunk == 0:
-                    time.sleep(0)
+                pace()
             if lines:
                 self._trace.write("\n".join(lines) + "\n")
-            n = 0
             while frames:
                 self._frame_writer.on_message_received(frames.popleft())
-                n += 1
-                if yield_between_chunks and n % chunk == 0:
-                    time.sleep(0)
+                pace()
             self._trace.flush()
             self._frames.flush()
             self._events.flush()

@@ -102,7 +102,7 @@ def format_timing(name: str, s: dict) -> str:
     return line
 
 
-#: GIL switch interval of a real-time process, s (see :func:`setup_realtime`)
+#: GIL switch interval of a node process, s (see :func:`set_gil_switch_interval`)
 GIL_SWITCH_INTERVAL = 1e-4
 
 
@@ -138,8 +138,12 @@ def setup_realtime(priority: int = 50, cpu: int | None = None, lock_memory: bool
     gc.collect()
     gc.freeze()
     granted["gc"] = "frozen after start-up"
-    # a thread that holds the GIL (the recorder's writer) must hand it to the cycle within
-    # this time when the cycle asks for it (Python's default: 5 ms, five periods)
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-    granted["gil"] = f"switch interval {sys.getswitchinterval() * 1e6:.0f} us"
     return granted
+
+
+def set_gil_switch_interval() -> str:
+    """A thread that holds the GIL (the recorder's writer) hands it to the cycle within
+    GIL_SWITCH_INTERVAL when the cycle asks (Python's default, 5 ms, is five periods), and a
+    busy lock-step cycle gives it back as often (else the writer starves). Every node, any mode."""
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+    return f"switch interval {sys.getswitchinterval() * 1e6:.0f} us"
