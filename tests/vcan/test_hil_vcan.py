@@ -32,6 +32,11 @@ DBC = REPO / "fjr_rt" / "data" / "fjr.dbc"
 IN_GUEST = os.environ.get("FJR_VCAN_GUEST") == "1"
 WHERE = "QEMU guest" if IN_GUEST else "host"
 CASE = 1
+# Real-time period in the emulated guest: neither process keeps 1 ms there (the emulator needs
+# ~3 ms of CPU per period alone), so the plant, controlled from stale feedback, can leave its
+# envelope within seconds. There a real-time pair runs at 10 ms with 20 RK4 substeps (fjr-sim's
+# case 1 at this period tracks as at 1 ms: CF 0.822 vs 0.821 rad^2); on a host at the default 1 ms.
+GUEST_TS, GUEST_SUBSTEPS = 0.01, 20
 LOCKSTEP_DURATION = 0.5  # s of simulated time
 # DBC message name -> 11-bit id (fjr_rt/data/fjr.dbc)
 FRAME_IDS = {"SYNC": 0x080, "EMCY_CONTROLLER": 0x081, "EMCY_EMULATOR": 0x082, "FB_ENC1": 0x181,
@@ -103,6 +108,14 @@ def wait_until(pred, timeout: float, what: str, nodes=(), poll: float = 0.1):
 def overlay(path: Path, **bus) -> Path:
     path.write_text("bus: " + json.dumps(bus) + "\n")  # JSON is YAML
     return path
+
+
+def guest_period(path: Path) -> list[Path]:
+    """The config overlay of the guest's real-time period (both processes); none on a host."""
+    if not IN_GUEST:
+        return []
+    path.write_text(f"controller: {{ts: {GUEST_TS}}}\nsimulation: {{substeps: {GUEST_SUBSTEPS}}}\n")
+    return [path]
 
 
 def no_traceback(node: Node) -> None:
@@ -257,17 +270,20 @@ def test_candump_capture_decodes_and_matches_the_counters(lockstep_run, vcan_cha
 
 # -- real-time pair, then vcan0 down -------------------------------------------------------
 def test_realtime_run_then_vcan0_down_fails_safe(vcan_channel, vcan_link, tmp_path, guest_timeout,
-                                                 time_scale, vcan_report):
-    # A watchdog generous enough that the loaded, emulated guest does not trip it while the
-    # bus is up (the test checks the fault comes after the bus went down).
-    wd = 200 if time_scale <= 1 else 2000
+                                                 vcan_report):
+    # Watchdogs of 200 periods: 0.2 s at a host's 1 ms; 2 s at the guest's 10 ms, generous enough
+    # that the loaded, emulated guest does not trip them while the bus is up (the test checks the
+    # fault comes after the bus went down), short enough that the command the emulator holds
+    # until its watchdog latches cannot drive the plant out of its envelope (40 V takes 5.7 s).
+    wd = 200
+    ts = GUEST_TS if IN_GUEST else 0.001
     # and a session timeout beyond the guest's stalls (the default 1 s releases the session there)
-    cfg = overlay(tmp_path / "bus.yaml", watchdog_periods=wd, startup_timeout=guest_timeout(10),
-                  session_timeout=guest_timeout(10))
+    cfg = [overlay(tmp_path / "bus.yaml", watchdog_periods=wd, startup_timeout=guest_timeout(10),
+                   session_timeout=guest_timeout(10)), *guest_period(tmp_path / "period.yaml")]
     run_for = 5.0 if IN_GUEST else 1.0  # s of real-time operation before the bus goes down
     t0 = time.monotonic()
-    emu = start_node("emulator", tmp_path, vcan_channel, "realtime", [cfg])
-    ctl = start_node("controller", tmp_path, vcan_channel, "realtime", [cfg], duration=guest_timeout(6))
+    emu = start_node("emulator", tmp_path, vcan_channel, "realtime", cfg)
+    ctl = start_node("controller", tmp_path, vcan_channel, "realtime", cfg, duration=guest_timeout(6))
     nodes = [emu, ctl]
     try:
         wait_until(lambda: ctl.event("state", new="operational") and emu.event("state", new="operational"),
@@ -317,7 +333,7 @@ def test_realtime_run_then_vcan0_down_fails_safe(vcan_channel, vcan_link, tmp_pa
         assert emu_status == 3 and es["state"] == "fault" and es["fault_reason"] == "bus_error", es
         assert emu.event("state", new="fault", reason="bus_error")
     else:
-        assert emu_status == 0 and es["stop_signal"] == "SIGTERM", es
+        assert emu_status == 0 and es["stop_signal"] == "SIGTERM", (es, emu.event("envelope_exceeded"))
         latched = emu.event("drive_latched")
         assert latched and latched["t"] >= t_down and latched["reason"] == "command_timeout", latched
         assert es["latched"], es
@@ -330,7 +346,7 @@ def test_realtime_run_then_vcan0_down_fails_safe(vcan_channel, vcan_link, tmp_pa
     from fjr_rt.runtime.timing import format_timing
 
     rx = s["frames_received"]["counts"]
-    vcan_report(f"real-time case {CASE} on vcan0 ({WHERE}, --no-rt, watchdog {wd} periods): operational "
+    vcan_report(f"real-time case {CASE} on vcan0 ({WHERE}, --no-rt, period {ts * 1e3:g} ms, watchdog {wd} periods): operational "
                 f"{t_op - t0:.0f} s after the start, bus taken down {run_for:.0f} s later; "
                 f"{s['cycles_recorded']} cycles recorded, {s['timing']['skipped_periods']} periods skipped, "
                 f"{s['feedback_sets']} feedback sets; received "

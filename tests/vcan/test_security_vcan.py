@@ -42,7 +42,7 @@ import pytest
 
 from hil_helpers import auth_overlay, bus_overlay
 from rogue import ROGUE_THETA1, Rogue
-from test_hil_vcan import IN_GUEST, WHERE, Node, no_traceback, wait_until
+from test_hil_vcan import GUEST_SUBSTEPS, GUEST_TS, IN_GUEST, WHERE, Node, guest_period, no_traceback, wait_until
 from test_security_attacks import (
     CTL_RX, EMU_RX, _applied_rogue_rows, _authentic, assert_key_in_no_record,
     assert_second_controller_refused, assert_spoofed_heartbeats_dropped,
@@ -62,7 +62,7 @@ CAP = 120.0  # s, at most this long per attack (times the time scale / 30)
 # runs at 10 ms (20 substeps: fjr-sim's case 1 at this period tracks as at 1 ms, CF 0.822 vs
 # 0.821 rad^2) with watchdogs of the same length in seconds as a stalled guest process needs.
 HOST_TIMING = (0.001, None, 1.0, 50, 5000)
-GUEST_TIMING = (0.01, 20, 10.0, 200, 2000)
+GUEST_TIMING = (GUEST_TS, GUEST_SUBSTEPS, 10.0, 200, 2000)
 TS, SUBSTEPS, SESSION_TIMEOUT, EMU_WATCHDOG, CTL_WATCHDOG = GUEST_TIMING if IN_GUEST else HOST_TIMING
 
 pytestmark = pytest.mark.timeout(2400)  # the campaign runs in the first test's setup
@@ -109,9 +109,7 @@ def _rejected(node) -> int:
 def run_campaign(bus: PairBus, root: Path, scale: float) -> Campaign:
     """The attacks above on ``bus`` (run records under ``root``); timeouts times ``scale``."""
     common = [auth_overlay(root / "auth.yaml")[0]]
-    if SUBSTEPS is not None:  # the guest's period (both processes)
-        (root / "period.yaml").write_text(f"controller: {{ts: {TS}}}\nsimulation: {{substeps: {SUBSTEPS}}}\n")
-        common.append(root / "period.yaml")
+    common += guest_period(root / "period.yaml")  # the guest's period (both processes)
     ecfg = [bus_overlay(root / "emu.yaml", watchdog_periods=EMU_WATCHDOG, session_timeout=SESSION_TIMEOUT), *common]
     ccfg = [bus_overlay(root / "ctl.yaml", startup_timeout=60 * scale, watchdog_periods=CTL_WATCHDOG,
                         on_drive_fault="reenable", session_timeout=SESSION_TIMEOUT), *common]
