@@ -74,11 +74,14 @@ def factor_columns(names: Sequence[str] = MC_PARAMETERS) -> tuple[str, ...]:
 
 
 def evaluate_rows(cfg: Config, cps: np.ndarray, ps: np.ndarray | None = None,
-                  x0s: np.ndarray | None = None, lanes: int | None = None) -> np.ndarray:
+                  x0s: np.ndarray | None = None, lanes: int | None = None,
+                  substeps: np.ndarray | None = None, quantize: np.ndarray | None = None) -> np.ndarray:
     """Metrics (n, len(METRICS)) of n closed loops sharing ``cfg``'s kind, horizon and reference.
 
     ``cps`` (n, N_CONTROLLER_PARAMS) are the controller vectors; ``ps`` (n, N_PLANT_PARAMS)
-    and ``x0s`` (n, 10) the plants and initial states (default: ``cfg``'s, for every row).
+    and ``x0s`` (n, 10) the plants and initial states (default: ``cfg``'s, for every row);
+    ``substeps`` (n,) and ``quantize`` (n,) per-row RK4 substeps and quantization (default:
+    ``cfg.simulation``'s), so that rows of different structure share one batch.
     Runs :func:`fjr_rt.sim.batch_kernel` (SIMD lanes of ``lanes`` rows, blocks on all cores);
     row i equals :func:`sequential_metrics` of that row (the scalar kernel) bit for bit.
     """
@@ -90,7 +93,9 @@ def evaluate_rows(cfg: Config, cps: np.ndarray, ps: np.ndarray | None = None,
     x0s = np.tile(x0, (n, 1)) if x0s is None else np.ascontiguousarray(x0s, dtype=np.float64)
     if ps.shape != (n, p.size) or x0s.shape != (n, N_STATES):
         raise ValueError(f"rows: cps {cps.shape}, ps {ps.shape}, x0s {x0s.shape} do not match")
-    raw = evaluate_batch(x0s, ps, cps, ka.kind, ka.steps, ka.substeps, ka.q, ka.quant, ka.amp,
+    sub = ka.substeps if substeps is None else np.asarray(substeps, dtype=np.int64)
+    qnt = ka.quant if quantize is None else np.asarray(quantize, dtype=np.bool_)
+    raw = evaluate_batch(x0s, ps, cps, ka.kind, ka.steps, sub, ka.q, qnt, ka.amp,
                          ka.half_period, lanes)
     out = np.empty((n, len(METRICS)))
     out[:, M_CF] = raw[:, 0]

@@ -37,7 +37,7 @@ import numpy as np
 
 from plant_emulator.numba_cache import cached_njit
 
-from .fuzzy import N_RULES, firing_strengths_lane
+from .fuzzy import N_RULES, firing_strengths_of
 # the kinds and the parameter vector layout are defined once, in fjr_rt.kinds (re-exported here:
 # the kernels read them as compile-time globals)
 from .kinds import (  # noqa: F401
@@ -77,10 +77,8 @@ def _saturate(u: float, umax: float) -> float:
 def _filtered_error_rate(j, err, cp, st, lane):
     """Low-passed backward difference of the outer-loop error E (rad/s; 0 at the first step).
     Updates the filter state and the previous error in st."""
-    if st[j, S_STARTED, lane] == 0.0:
-        d_raw = 0.0
-    else:
-        d_raw = (err - st[j, S_E_PREV, lane]) / cp[C_TS, lane]
+    d_raw = (err - st[j, S_E_PREV, lane]) / cp[C_TS, lane]
+    d_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else d_raw  # a select: see _step_lane
     a = cp[C_ALPHA_OUTER, lane]
     d_err = a * st[j, S_DE_FILT, lane] + (1.0 - a) * d_raw
     st[j, S_DE_FILT, lane] = d_err
@@ -125,10 +123,8 @@ def gravity_deflection_lane(j, theta_d, cp, lane):
 def _inner_error(j, theta_md, theta_m, cp, st, lane):
     """Rotor-angle error e and its filtered difference de. Updates st."""
     e = theta_md - theta_m
-    if st[j, S_STARTED, lane] == 0.0:
-        de_raw = 0.0
-    else:
-        de_raw = (e - st[j, S_SMALL_E_PREV, lane]) / cp[C_TS, lane]
+    de_raw = (e - st[j, S_SMALL_E_PREV, lane]) / cp[C_TS, lane]
+    de_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else de_raw
     a = cp[C_ALPHA_INNER, lane]
     de = a * st[j, S_SMALL_DE_FILT, lane] + (1.0 - a) * de_raw
     st[j, S_SMALL_DE_FILT, lane] = de
@@ -137,115 +133,150 @@ def _inner_error(j, theta_md, theta_m, cp, st, lane):
 
 
 @cached_njit(inline="always")
-def _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
-    """One control period of simulation lane ``lane`` (both joints): every law in one place.
+def _store_strengths(diag, j, lane, xi):
+    """diag[j, D_XI + k, lane] = xi[k] (k = 0..8), by constant index: indexing a tuple with a
+    loop variable compiles to a switch, which keeps the loop over lanes from vectorizing."""
+    diag[j, D_XI + 0, lane] = xi[0]
+    diag[j, D_XI + 1, lane] = xi[1]
+    diag[j, D_XI + 2, lane] = xi[2]
+    diag[j, D_XI + 3, lane] = xi[3]
+    diag[j, D_XI + 4, lane] = xi[4]
+    diag[j, D_XI + 5, lane] = xi[5]
+    diag[j, D_XI + 6, lane] = xi[6]
+    diag[j, D_XI + 7, lane] = xi[7]
+    diag[j, D_XI + 8, lane] = xi[8]
 
-    st (2, N_STATE_COLS, L), theta / theta_m / ia / theta_d / u_out (2, L), cp
-    (N_CONTROLLER_PARAMS, L), diag (2, N_DIAG, L); ``kind`` is the same for every lane.
-    """
+
+@cached_njit(inline="always")
+def _end_period(j, u, theta_md, e, de, theta_d, theta, ia, cp, st, u_out, diag, lane):
+    """What every law does with its voltage u of joint j: the state for the next period, one
+    period of command latency if C_DELAY, the command u_out and the diagnostics."""
+    umax = cp[C_UMAX, lane]
+    st[j, S_IA_PREV, lane] = ia[j, lane]
+    st[j, S_THETA_MD_PREV, lane] = theta_md
+    st[j, S_STARTED, lane] = 1.0
+    st[j, S_U_PREV, lane] = u
+    st[j, S_SAT_DIR, lane] = 1.0 if u >= umax else (-1.0 if u <= -umax else 0.0)
+    # one period of command latency (C_DELAY = 1): send the pending command, keep u.
+    # Selects into new names and an unconditional store: a conditional store here, and
+    # reassigning the argument u, each gave lanes with the delay on the undelayed command
+    # once LLVM vectorized the loop over lanes (tests/test_batch_kernel.py caught both)
+    delayed = cp[C_DELAY, lane] > 0.0
+    u_pend = st[j, S_U_PEND, lane]
+    u_sent = u_pend if delayed else u
+    st[j, S_U_PEND, lane] = u if delayed else u_pend
+    u_out[j, lane] = u_sent
+    diag[j, D_E, lane] = theta_d[j, lane] - theta[j, lane]
+    diag[j, D_SMALL_E, lane] = e
+    diag[j, D_SMALL_DE, lane] = de
+    diag[j, D_THETA_MD, lane] = theta_md
+
+
+# The laws. Each kind's period of joint j over all lanes (st (2, N_STATE_COLS, L), theta /
+# theta_m / ia / theta_d / u_out (2, L), cp (N_CONTROLLER_PARAMS, L), diag (2, N_DIAG, L)).
+# The joints are independent within a period (joint j reads the other joint's reference
+# only), so the caller loops over them outside the loop over lanes, which is then the
+# innermost loop. The law is written out inside that loop (not in a helper with loops of
+# its own): LLVM vectorized the lane loop only in that shape (docs/performance.md).
+@cached_njit(inline="always")
+def _afc_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes):
+    """The paper's direct adaptive fuzzy inner loop (AFC) under the PID outer loop."""
+    for lane in range(lanes):
+        ts = cp[C_TS, lane]
+        kb = cp[C_KB, lane]
+        theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+        e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
+        _store_strengths(diag, j, lane, firing_strengths_of(e, de, cp[C_SIGMA, lane]))
+        u_d = 0.0
+        for k in range(N_RULES):
+            u_d += st[j, S_THETA + k, lane] * diag[j, D_XI + k, lane]
+        u = _saturate(u_d + kb * e, cp[C_UMAX, lane])
+        gain = ts * cp[C_GAMMA1, lane] * e / kb
+        for k in range(N_RULES):
+            st[j, S_THETA + k, lane] += gain * diag[j, D_XI + k, lane]
+        _end_period(j, u, theta_md, e, de, theta_d, theta, ia, cp, st, u_out, diag, lane)
+
+
+@cached_njit(inline="always")
+def _cascade_pd_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes):
+    """Cascade PD: a PD inner loop on the rotor angle under the PID outer loop."""
+    for lane in range(lanes):
+        theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+        e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
+        u = _saturate(cp[C_INNER_KP, lane] * e + cp[C_INNER_KD, lane] * de, cp[C_UMAX, lane])
+        _end_period(j, u, theta_md, e, de, theta_d, theta, ia, cp, st, u_out, diag, lane)
+
+
+@cached_njit(inline="always")
+def _step_lane(kind, j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
+    """One period of joint ``j`` of lane ``lane`` for the other kinds (afc_ff, fbl)."""
     ts = cp[C_TS, lane]
     kb = cp[C_KB, lane]
     umax = cp[C_UMAX, lane]
-    for j in range(2):
-        started = st[j, S_STARTED, lane]
-        theta_md_prev = st[j, S_THETA_MD_PREV, lane]
-        if kind == KIND_AFC_FF:
-            theta_md = _outer_ff(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
-            if cp[C_GRAV_FF, lane] != 0.0:
-                theta_md += gravity_deflection_lane(j, theta_d, cp, lane) / cp[C_GEAR_NOM, lane]
+    started = st[j, S_STARTED, lane]
+    theta_md_prev = st[j, S_THETA_MD_PREV, lane]
+    if kind == KIND_AFC_FF:
+        theta_md = _outer_ff(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+        if cp[C_GRAV_FF, lane] != 0.0:
+            theta_md += gravity_deflection_lane(j, theta_d, cp, lane) / cp[C_GEAR_NOM, lane]
+    else:
+        theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+    e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
+    if kind == KIND_AFC_FF:
+        _store_strengths(diag, j, lane, firing_strengths_of(e, de, cp[C_SIGMA, lane]))
+        u_d = 0.0
+        for k in range(N_RULES):
+            u_d += st[j, S_THETA + k, lane] * diag[j, D_XI + k, lane]
+        u = u_d + kb * e
+        slew = cp[C_SLEW, lane]
+        if slew > 0.0 and started != 0.0:
+            du_max = slew * ts
+            u_prev = st[j, S_U_PREV, lane]
+            if u > u_prev + du_max:
+                u = u_prev + du_max
+            elif u < u_prev - du_max:
+                u = u_prev - du_max
+        u = _saturate(u, umax)
+        gain = ts * cp[C_GAMMA1, lane] * e / kb
+        leak = ts * cp[C_LEAK, lane]
+        box = cp[C_THETA_BOX, lane]
+        for k in range(N_RULES):
+            th = st[j, S_THETA + k, lane] + gain * diag[j, D_XI + k, lane] - leak * st[j, S_THETA + k, lane]
+            if box > 0.0:
+                if th > box:
+                    th = box
+                elif th < -box:
+                    th = -box
+            st[j, S_THETA + k, lane] = th
+    else:  # KIND_FBL: law (12) with the nominal motor model
+        if started == 0.0:
+            d_ia = 0.0
+            d_theta_md = 0.0
         else:
-            theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
-        e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
-        if kind == KIND_AFC_FF:
-            xi = diag[j, D_XI:]
-            firing_strengths_lane(e, de, cp[C_SIGMA, lane], xi, lane)
-            u_d = 0.0
-            for k in range(N_RULES):
-                u_d += st[j, S_THETA + k, lane] * xi[k, lane]
-            u = u_d + kb * e
-            slew = cp[C_SLEW, lane]
-            if slew > 0.0 and started != 0.0:
-                du_max = slew * ts
-                u_prev = st[j, S_U_PREV, lane]
-                if u > u_prev + du_max:
-                    u = u_prev + du_max
-                elif u < u_prev - du_max:
-                    u = u_prev - du_max
-            u = _saturate(u, umax)
-            gain = ts * cp[C_GAMMA1, lane] * e / kb
-            leak = ts * cp[C_LEAK, lane]
-            box = cp[C_THETA_BOX, lane]
-            for k in range(N_RULES):
-                th = st[j, S_THETA + k, lane] + gain * xi[k, lane] - leak * st[j, S_THETA + k, lane]
-                if box > 0.0:
-                    if th > box:
-                        th = box
-                    elif th < -box:
-                        th = -box
-                st[j, S_THETA + k, lane] = th
-        elif kind == KIND_AFC:
-            xi = diag[j, D_XI:]
-            firing_strengths_lane(e, de, cp[C_SIGMA, lane], xi, lane)
-            u_d = 0.0
-            for k in range(N_RULES):
-                u_d += st[j, S_THETA + k, lane] * xi[k, lane]
-            u = _saturate(u_d + kb * e, umax)
-            gain = ts * cp[C_GAMMA1, lane] * e / kb
-            for k in range(N_RULES):
-                st[j, S_THETA + k, lane] += gain * xi[k, lane]
-        elif kind == KIND_CASCADE_PD:
-            u = _saturate(cp[C_INNER_KP, lane] * e + cp[C_INNER_KD, lane] * de, umax)
-        else:  # KIND_FBL: law (12) with the nominal motor model
-            if started == 0.0:
-                d_ia = 0.0
-                d_theta_md = 0.0
-            else:
-                d_ia = (ia[j, lane] - st[j, S_IA_PREV, lane]) / ts
-                d_theta_md = (theta_md - theta_md_prev) / ts
-            u = _saturate(
-                cp[C_R_NOM, lane] * ia[j, lane] + cp[C_L_NOM, lane] * d_ia + kb * (d_theta_md + cp[C_FBL_ALPHA, lane] * e),
-                umax,
-            )
-        st[j, S_IA_PREV, lane] = ia[j, lane]
-        st[j, S_THETA_MD_PREV, lane] = theta_md
-        st[j, S_STARTED, lane] = 1.0
-        st[j, S_U_PREV, lane] = u
-        if u >= umax:
-            st[j, S_SAT_DIR, lane] = 1.0
-        elif u <= -umax:
-            st[j, S_SAT_DIR, lane] = -1.0
-        else:
-            st[j, S_SAT_DIR, lane] = 0.0
-        # one period of command latency (C_DELAY = 1): send the pending command, keep u
-        # (selects and an unconditional store: a conditional store here was miscompiled
-        # when LLVM vectorized the loop over lanes -- tests/test_batch_kernel.py)
-        delayed = cp[C_DELAY, lane] > 0.0
-        u_pend = st[j, S_U_PEND, lane]
-        st[j, S_U_PEND, lane] = u if delayed else u_pend
-        u = u_pend if delayed else u
-        u_out[j, lane] = u
-        diag[j, D_E, lane] = theta_d[j, lane] - theta[j, lane]
-        diag[j, D_SMALL_E, lane] = e
-        diag[j, D_SMALL_DE, lane] = de
-        diag[j, D_THETA_MD, lane] = theta_md
+            d_ia = (ia[j, lane] - st[j, S_IA_PREV, lane]) / ts
+            d_theta_md = (theta_md - theta_md_prev) / ts
+        u = _saturate(
+            cp[C_R_NOM, lane] * ia[j, lane] + cp[C_L_NOM, lane] * d_ia + kb * (d_theta_md + cp[C_FBL_ALPHA, lane] * e),
+            umax,
+        )
+    _end_period(j, u, theta_md, e, de, theta_d, theta, ia, cp, st, u_out, diag, lane)
 
 
 @cached_njit(inline="always")
 def controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes) -> None:
-    """One control period of ``lanes`` independent controllers of one ``kind`` (lane layout of
-    :func:`_step_lane`). The kind is dispatched once, outside the loop over lanes, so each
-    loop is branch-free over the kind; a new kind is a new branch in :func:`_step_lane` only
-    (the last loop serves every kind not listed here).
+    """One control period of ``lanes`` independent controllers of one ``kind`` (both joints).
+    The kind is dispatched once, outside the loops over lanes, so each loop is branch-free
+    over the kind; a new kind is a new branch here and a law (a ``*_lanes`` function, or a
+    branch of :func:`_step_lane`).
     """
-    if kind == KIND_AFC:
-        for lane in range(lanes):
-            _step_lane(KIND_AFC, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
-    elif kind == KIND_CASCADE_PD:
-        for lane in range(lanes):
-            _step_lane(KIND_CASCADE_PD, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
-    else:
-        for lane in range(lanes):
-            _step_lane(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
+    for j in range(2):
+        if kind == KIND_AFC:
+            _afc_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes)
+        elif kind == KIND_CASCADE_PD:
+            _cascade_pd_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes)
+        else:
+            for lane in range(lanes):
+                _step_lane(kind, j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
 
 
 @cached_njit

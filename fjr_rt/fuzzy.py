@@ -7,10 +7,9 @@ singleton fuzzifier, center-average defuzzifier.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from plant_emulator.elementary import exp
 from plant_emulator.numba_cache import cached_njit
 
 N_RULES = 9
@@ -30,8 +29,10 @@ def mu_negative(x: float) -> float:
 
 @cached_njit(inline="always")
 def mu_zero(x: float, sigma: float) -> float:
-    """Gaussian exp(-x^2 / (2 sigma^2)); > 0 everywhere in float64 for |x| < ~19 sigma."""
-    return math.exp(-x * x / (2.0 * sigma * sigma))
+    """Gaussian exp(-x^2 / (2 sigma^2)); > 0 everywhere in float64 for |x| < ~19 sigma.
+
+    :func:`plant_emulator.elementary.exp` (vectorizes in a loop over lanes; <= 1 ulp of libm)."""
+    return exp(-x * x / (2.0 * sigma * sigma))
 
 
 @cached_njit(inline="always")
@@ -46,12 +47,14 @@ def mu_positive(x: float) -> float:
 
 
 @cached_njit(inline="always")
-def firing_strengths_lane(e: float, de: float, sigma: float, xi: np.ndarray, lane: int) -> None:
-    """Normalized firing strengths xi[:, lane] (xi: (9, L)) of the rules for inputs e and de/dt.
+def firing_strengths_of(e: float, de: float, sigma: float) -> tuple:
+    """The normalized firing strengths (xi_0, ..., xi_8) of the rules for inputs e and de/dt.
 
     The Gaussian underflows to 0 far from zero, but then mu_N or mu_P of the same input is 1,
     so the sum of the weights is >= the product of the two dominant memberships > 0.
-    The one definition: :func:`firing_strengths` is its 1-lane case.
+    A pure function of scalars: the caller stores the tuple. (Written into an array passed
+    in, the same code kept the caller's loop over lanes from vectorizing.) The one
+    definition: :func:`firing_strengths` stores it into a (9,) array.
     """
     ma0 = mu_negative(e)
     ma1 = mu_zero(e, sigma)
@@ -69,18 +72,13 @@ def firing_strengths_lane(e: float, de: float, sigma: float, xi: np.ndarray, lan
     w7 = ma2 * mb1
     w8 = ma2 * mb2
     total = w0 + w1 + w2 + w3 + w4 + w5 + w6 + w7 + w8  # in rule order, like a running sum
-    xi[0, lane] = w0 / total
-    xi[1, lane] = w1 / total
-    xi[2, lane] = w2 / total
-    xi[3, lane] = w3 / total
-    xi[4, lane] = w4 / total
-    xi[5, lane] = w5 / total
-    xi[6, lane] = w6 / total
-    xi[7, lane] = w7 / total
-    xi[8, lane] = w8 / total
+    return (w0 / total, w1 / total, w2 / total, w3 / total, w4 / total, w5 / total, w6 / total,
+            w7 / total, w8 / total)
 
 
 @cached_njit
 def firing_strengths(e: float, de: float, sigma: float, xi: np.ndarray) -> None:
     """Normalized firing strengths xi (9,) of the rules for inputs e and de/dt, in place."""
-    firing_strengths_lane(e, de, sigma, xi.reshape((N_RULES, 1)), 0)
+    s = firing_strengths_of(e, de, sigma)
+    for k in range(N_RULES):
+        xi[k] = s[k]

@@ -105,32 +105,23 @@ def draw_ensemble(settings: RobustSettings, d: int, seed: int, call: int) -> Ens
 
 
 def scenario_metrics(cfg: Config, names: Sequence[str], X: np.ndarray, ens: Ensemble) -> np.ndarray:
-    """Metrics (n, M, len(METRICS)) of every candidate (rows of X) in every scenario."""
+    """Metrics (n, M, len(METRICS)) of every candidate (rows of X) in every scenario: one
+    batch of n M closed loops (the batch kernel groups them by substeps into full blocks)."""
     X = np.atleast_2d(np.asarray(X, dtype=np.float64))
     n, m = X.shape[0], len(ens.structure)
     plants = [cfg.plant.effective()] + [perturbed_plant(cfg.plant, f) for f in ens.plant_factors]
     packed = [pack_plant(p) for p in plants]
     x0 = [p.x0() for p in plants]
-    out = None
-    groups: dict[tuple[bool, int], list[int]] = {}
-    for s, (q, sub, _d) in enumerate(ens.structure):
-        groups.setdefault((q, sub), []).append(s)
-    for (q, sub), scen in groups.items():
-        sim = dataclasses.replace(cfg.simulation, quantize=q, substeps=sub)
-        c = dataclasses.replace(cfg, simulation=sim)
-        rows_x = np.concatenate([X * ens.gain_factors[s] for s in scen])  # scenario-major
-        cps = controller_rows(c, names, rows_x)
-        for k, s in enumerate(scen):
-            cps[k * n:(k + 1) * n, C_DELAY] = float(ens.structure[s][2])
-        ps = np.concatenate([np.tile(packed[ens.plant_index[s]], (n, 1)) for s in scen])
-        x0s = np.concatenate([np.tile(x0[ens.plant_index[s]], (n, 1)) for s in scen])
-        met = evaluate_rows(c, cps, ps, x0s)
-        if out is None:
-            out = np.empty((n, m, met.shape[1]))
-        for k, s in enumerate(scen):
-            out[:, s, :] = met[k * n:(k + 1) * n]
-    assert out is not None  # at least one scenario group
-    return out
+    rows_x = np.concatenate([X * ens.gain_factors[s] for s in range(m)])  # scenario-major
+    cps = controller_rows(cfg, names, rows_x)
+    for s, (_q, _sub, delay) in enumerate(ens.structure):
+        cps[s * n:(s + 1) * n, C_DELAY] = float(delay)
+    ps = np.concatenate([np.tile(packed[ens.plant_index[s]], (n, 1)) for s in range(m)])
+    x0s = np.concatenate([np.tile(x0[ens.plant_index[s]], (n, 1)) for s in range(m)])
+    quantize = np.repeat([q for q, _sub, _d in ens.structure], n)
+    substeps = np.repeat([sub for _q, sub, _d in ens.structure], n)
+    met = evaluate_rows(cfg, cps, ps, x0s, substeps=substeps, quantize=quantize)
+    return met.reshape(m, n, met.shape[1]).transpose(1, 0, 2).copy()
 
 
 def combine(metrics: np.ndarray, settings: RobustSettings) -> np.ndarray:

@@ -228,7 +228,7 @@ SCALAR_ROWS = 2
 
 
 @cached_njit(error_model="numpy")
-def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, start,
+def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quants, amp, half_period, start,
                       rows, out):
     """Rows start .. start + rows - 1 (rows <= SIMD_LANES) of (x0s, ps, cps) as one block of
     SIMD_LANES lanes; lanes past ``rows`` repeat the last row and are not written out.
@@ -236,7 +236,9 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
     Every lane runs :func:`closed_loop_core`'s sequence (same plant, sensor and controller
     functions, lanes in the innermost dimension so each stage vectorizes) and gets the
     same CF, divergence and statistics; ``out[row]`` = (CF, diverged, ST_* ...). The rows
-    share ``kind``, the horizon and the reference; the control period is row ``start``'s.
+    share ``kind``, the horizon, the reference and ``substeps``; the control period is row
+    ``start``'s. ``quants[row]`` says whether row ``row`` quantizes: a block whose rows
+    differ computes both sensor and command paths and selects per lane.
     A diverged lane is frozen (its accumulators stop, its state is reset to x0 so that
     it computes harmless numbers) and the block stops when every lane has diverged. A
     non-finite controller output diverges a lane as it does the scalar loop.
@@ -256,10 +258,18 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
         for i in range(n_cp):
             cp[i, lane] = cps[r, i]
     x0 = x.copy()
+    quant_l = np.empty(lanes, dtype=np.bool_)
+    for lane in range(lanes):
+        quant_l[lane] = quants[start + min(lane, rows - 1)]
+    quant = quant_l[0]
+    mixed = False
+    for lane in range(lanes):
+        mixed = mixed or quant_l[lane] != quant
     st = np.zeros((2, N_STATE_COLS, lanes))
     theta = np.empty((2, lanes))
     theta_m = np.empty((2, lanes))
     ia = np.empty((2, lanes))
+    raw = np.empty((3, 2, lanes))  # unquantized theta, theta_m, ia (mixed blocks)
     theta_d = np.empty((2, lanes))
     u = np.zeros((2, lanes))
     u_bus = np.zeros((2, lanes))
@@ -288,8 +298,21 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
             theta_d[0, lane] = td0
             theta_d[1, lane] = td1
         measure_lanes(x, q, quant, theta, theta_m, ia, lanes)
+        if mixed:
+            measure_lanes(x, q, not quant, raw[0], raw[1], raw[2], lanes)
+            for j in range(2):
+                for lane in range(lanes):
+                    keep = quant_l[lane] == quant
+                    theta[j, lane] = theta[j, lane] if keep else raw[0, j, lane]
+                    theta_m[j, lane] = theta_m[j, lane] if keep else raw[1, j, lane]
+                    ia[j, lane] = ia[j, lane] if keep else raw[2, j, lane]
         controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u, diag, lanes)
         command_on_bus_lanes(u, q, quant, u_bus, lanes)
+        if mixed:
+            command_on_bus_lanes(u, q, not quant, raw[0], lanes)
+            for j in range(2):
+                for lane in range(lanes):
+                    u_bus[j, lane] = u_bus[j, lane] if quant_l[lane] == quant else raw[0, j, lane]
         for lane in range(lanes):
             live = alive[lane]
             e1 = td0 - x[0, lane]
@@ -352,34 +375,41 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_p
 
 
 @cached_njit(parallel=True, error_model="numpy")
-def batch_kernel(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period, lanes):
-    """(n, N_BATCH_OUT) for n independent closed loops (row i: x0s[i], ps[i], cps[i]).
+def batch_kernel(x0s, ps, cps, kind, steps, substeps, q, quants, amp, half_period, block_start,
+                 block_rows, bins):
+    """(n, N_BATCH_OUT) for n independent closed loops (row i: x0s[i], ps[i], cps[i], RK4
+    substeps[i], quantization quants[i]).
 
-    Blocks of ``lanes`` rows (1 .. SIMD_LANES) run as SIMD lanes (:func:`closed_loop_block`),
-    blocks in parallel over the cores (prange); a block of at most SCALAR_ROWS rows runs
-    them through :func:`closed_loop_core`. Row i's result does not depend on the block it
-    lands in, the lane count or the number of threads.
+    Block b is rows block_start[b] .. + block_rows[b] - 1 (at most SIMD_LANES, one value of
+    substeps), run as SIMD lanes (:func:`closed_loop_block`); a block of at most SCALAR_ROWS
+    rows runs them through :func:`closed_loop_core`. Thread w runs the blocks bins[w, :]
+    (-1: none), the bins in parallel (prange). Row i's result does not depend on the block
+    it lands in, the block sizes, the bins or the number of threads.
     """
     n = cps.shape[0]
     out = np.empty((n, N_BATCH_OUT))
-    n_blocks = (n + lanes - 1) // lanes
-    for b in prange(n_blocks):
-        start = b * lanes
-        rows = min(lanes, n - start)
-        if rows > SCALAR_ROWS:
-            closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quant, amp, half_period,
-                              start, rows, out)
-            continue
-        empty = np.zeros((0, N_TRACE))
-        for row in range(start, start + rows):
-            stats = np.zeros(N_STATS)
-            cost, _, diverged = closed_loop_core(x0s[row], ps[row], cps[row], kind, steps, substeps,
-                                                 q, quant, amp, half_period, empty, stats)
-            bad = diverged or not math.isfinite(cost)
-            out[row, B_CF] = DIVERGED_COST if bad else cost
-            out[row, B_DIVERGED] = 1.0 if bad else 0.0
-            for i in range(N_STATS):
-                out[row, 2 + i] = stats[i]
+    for w in prange(bins.shape[0]):
+        for m in range(bins.shape[1]):
+            b = bins[w, m]
+            if b < 0:
+                continue
+            start = block_start[b]
+            rows = block_rows[b]
+            if rows > SCALAR_ROWS:
+                closed_loop_block(x0s, ps, cps, kind, steps, substeps[start], q, quants, amp,
+                                  half_period, start, rows, out)
+                continue
+            empty = np.zeros((0, N_TRACE))
+            for row in range(start, start + rows):
+                stats = np.zeros(N_STATS)
+                cost, _, diverged = closed_loop_core(x0s[row], ps[row], cps[row], kind, steps,
+                                                     substeps[row], q, quants[row], amp,
+                                                     half_period, empty, stats)
+                bad = diverged or not math.isfinite(cost)
+                out[row, B_CF] = DIVERGED_COST if bad else cost
+                out[row, B_DIVERGED] = 1.0 if bad else 0.0
+                for i in range(N_STATS):
+                    out[row, 2 + i] = stats[i]
     return out
 
 
@@ -397,15 +427,73 @@ def block_lanes(n: int, lanes: int | None = None, threads: int | None = None) ->
     return max(1, min(DEFAULT_LANES, -(-n // max(1, threads))))
 
 
+#: Relative cost of a block in :func:`plan_blocks`: CONTROL_COST + substeps per period (the
+#: controller and bookkeeping weigh about as much as 1.5 RK4 substeps: bench_sim.py --split);
+#: a scalar row costs SCALAR_COST of a SIMD block.
+CONTROL_COST = 1.5
+SCALAR_COST = 0.3
+
+
+def plan_blocks(substeps: np.ndarray, lanes: int | None = None, threads: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Blocks and bins for :func:`batch_kernel` over rows whose ``substeps`` (n,) are sorted
+    (equal values contiguous): each run of equal substeps is cut into blocks of
+    :func:`block_lanes` rows, and the blocks are dealt to one bin per thread, the costliest
+    first, each to the bin with the least work so far (longest processing time first).
+    Returns (block_start, block_rows, bins (threads, m), -1 padded)."""
+    import numba
+
+    threads = int(threads or numba.get_num_threads())
+    n = len(substeps)
+    starts: list[int] = []
+    sizes: list[int] = []
+    cost: list[float] = []
+    i = 0
+    while i < n:
+        j = i
+        while j < n and substeps[j] == substeps[i]:
+            j += 1
+        per = block_lanes(j - i, lanes, threads)
+        for s0 in range(i, j, per):
+            rows = min(per, j - s0)
+            starts.append(s0)
+            sizes.append(rows)
+            c = CONTROL_COST + float(substeps[i])
+            cost.append(c if rows > SCALAR_ROWS else c * SCALAR_COST * rows)
+        i = j
+    load = [0.0] * threads
+    members: list[list[int]] = [[] for _ in range(threads)]
+    for b in sorted(range(len(starts)), key=lambda b: (-cost[b], b)):
+        w = min(range(threads), key=lambda w: (load[w], w))
+        members[w].append(b)
+        load[w] += cost[b]
+    width = max(1, max(len(m) for m in members))
+    bins = np.full((threads, width), -1, dtype=np.int64)
+    for w, m in enumerate(members):
+        bins[w, :len(m)] = sorted(m)
+    return np.array(starts, dtype=np.int64), np.array(sizes, dtype=np.int64), bins
+
+
 def evaluate_batch(x0s: np.ndarray, ps: np.ndarray, cps: np.ndarray, kind: int, steps: int,
-                   substeps: int, q: np.ndarray, quant: bool, amp: np.ndarray, half_period: float,
-                   lanes: int | None = None) -> np.ndarray:
-    """:func:`batch_kernel` on C-contiguous float64 copies of the row arrays."""
-    cps = np.ascontiguousarray(cps, dtype=np.float64)
+                   substeps: int | np.ndarray, q: np.ndarray, quant: bool | np.ndarray,
+                   amp: np.ndarray, half_period: float, lanes: int | None = None) -> np.ndarray:
+    """:func:`batch_kernel` of the rows (x0s, ps, cps); ``substeps`` and ``quant`` are one
+    value for every row or one per row (the rows are grouped by substeps for the blocks and
+    the results returned in the input's order)."""
+    cps = np.ascontiguousarray(np.atleast_2d(cps), dtype=np.float64)
     n = cps.shape[0]
-    out = batch_kernel(np.ascontiguousarray(x0s, dtype=np.float64),
-                       np.ascontiguousarray(ps, dtype=np.float64), cps, kind, steps, substeps, q,
-                       quant, amp, half_period, block_lanes(n, lanes))
+    sub = np.broadcast_to(np.asarray(substeps, dtype=np.int64), (n,))
+    qnt = np.broadcast_to(np.asarray(quant, dtype=np.bool_), (n,))
+    order = np.argsort(sub, kind="stable")
+    sub_s = np.ascontiguousarray(sub[order])
+    block_start, block_rows, bins = plan_blocks(sub_s, lanes)
+    raw = batch_kernel(np.ascontiguousarray(np.asarray(x0s, dtype=np.float64)[order]),
+                       np.ascontiguousarray(np.asarray(ps, dtype=np.float64)[order]),
+                       np.ascontiguousarray(cps[order]), kind, steps, sub_s, q,
+                       np.ascontiguousarray(qnt[order]), amp, half_period, block_start,
+                       block_rows, bins)
+    out = np.empty_like(raw)
+    out[order] = raw
     return out
 
 

@@ -28,17 +28,21 @@ from .params import (
 from .trig import sin_cos
 
 
-@cached_njit
-def voltage_pulse(t: float, p: np.ndarray) -> float:
-    """Periodic pulse disturbance at time t (s), V: amplitude while (t - delay) mod period < width*period."""
-    amp = p[P_PULSE_AMP]
-    if amp == 0.0 or t < p[P_PULSE_DELAY]:
+@cached_njit(inline="always")
+def pulse_of(t: float, amp: float, delay: float, period: float, width: float) -> float:
+    """Periodic pulse disturbance at time t (s), V: amp while (t - delay) mod period < width*period."""
+    if amp == 0.0 or t < delay:
         return 0.0
-    period = p[P_PULSE_PERIOD]
-    phase = (t - p[P_PULSE_DELAY]) % period
-    if phase < p[P_PULSE_WIDTH] * period:
+    phase = (t - delay) % period
+    if phase < width * period:
         return amp
     return 0.0
+
+
+@cached_njit
+def voltage_pulse(t: float, p: np.ndarray) -> float:
+    """:func:`pulse_of` with the packed plant parameters ``p``."""
+    return pulse_of(t, p[P_PULSE_AMP], p[P_PULSE_DELAY], p[P_PULSE_PERIOD], p[P_PULSE_WIDTH])
 
 
 @cached_njit
@@ -48,18 +52,38 @@ def motor_voltage(t: float, u_cmd: np.ndarray, p: np.ndarray, out: np.ndarray) -
 
 
 @cached_njit(inline="always")
+def _drive(u: float, umax: float, d: float) -> float:
+    """The drive's output u clamped to +-umax, plus the pulse d (V)."""
+    u = umax if u > umax else u
+    u = -umax if u < -umax else u
+    return u + d
+
+
+@cached_njit(inline="always")
 def _motor_voltage_lanes(t, u_cmd, p, out, lanes):
-    """:func:`motor_voltage` of each lane l (column l of u_cmd (2, L), p (N_PLANT, L), out (2, L))."""
+    """:func:`motor_voltage` of each lane l (column l of u_cmd (2, L), p (N_PLANT, L), out (2, L)).
+
+    When every lane has the same pulse (the usual case: the Monte Carlo does not draw it),
+    the pulse is computed once and the loop over lanes vectorizes; else one pulse per lane
+    (its ``%`` is a libm fmod call, which keeps that loop scalar). Same numbers either way.
+    """
+    same = True
     for lane in range(lanes):
-        umax = p[P_UMAX, lane]
-        d = voltage_pulse(t, p[:, lane])
+        same = same & (p[P_PULSE_AMP, lane] == p[P_PULSE_AMP, 0]) \
+            & (p[P_PULSE_DELAY, lane] == p[P_PULSE_DELAY, 0]) \
+            & (p[P_PULSE_PERIOD, lane] == p[P_PULSE_PERIOD, 0]) \
+            & (p[P_PULSE_WIDTH, lane] == p[P_PULSE_WIDTH, 0])
+    if same:
+        d = pulse_of(t, p[P_PULSE_AMP, 0], p[P_PULSE_DELAY, 0], p[P_PULSE_PERIOD, 0], p[P_PULSE_WIDTH, 0])
         for i in range(2):
-            u = u_cmd[i, lane]
-            if u > umax:
-                u = umax
-            elif u < -umax:
-                u = -umax
-            out[i, lane] = u + d
+            for lane in range(lanes):
+                out[i, lane] = _drive(u_cmd[i, lane], p[P_UMAX, lane], d)
+    else:
+        for lane in range(lanes):
+            d = pulse_of(t, p[P_PULSE_AMP, lane], p[P_PULSE_DELAY, lane], p[P_PULSE_PERIOD, lane],
+                         p[P_PULSE_WIDTH, lane])
+            for i in range(2):
+                out[i, lane] = _drive(u_cmd[i, lane], p[P_UMAX, lane], d)
 
 
 @cached_njit(inline="always")

@@ -23,7 +23,9 @@ from fjr_rt.sim import (
     B_CF, B_DIVERGED, DIVERGED_COST, N_STATS, N_TRACE, closed_loop_core, evaluate_batch,
     kernel_args, pack_controller,
 )
-from plant_emulator.params import P_ENV_THETA, pack_plant
+from plant_emulator.params import (
+    P_ENV_THETA, P_PULSE_AMP, P_PULSE_DELAY, P_PULSE_PERIOD, P_PULSE_WIDTH, pack_plant,
+)
 
 N = 200
 
@@ -100,3 +102,68 @@ def test_batch_metrics_columns_follow_the_scalar_layout():
     ref = sequential_metrics(cfg)
     assert len(got) == len(METRICS)
     np.testing.assert_array_equal(got, ref)
+
+
+def test_rows_of_mixed_structure_share_one_batch():
+    # per-row quantization and substeps (the robust cost's scenarios in one call): every row
+    # equals the scalar kernel with its own settings, whatever block or bin it lands in
+    cfg = _config("afc")
+    args = kernel_args(cfg)
+    _x0, _p, _cp, k, steps, _sub, q, _quant, amp, hp = args
+    x0s, ps, cps = _rows(cfg, seed=5)
+    rng = np.random.default_rng(6)
+    quant = rng.random(N) < 0.5
+    substeps = rng.choice([1, 2, 4], N)
+    ref = np.empty((N, 2 + N_STATS))
+    empty = np.zeros((0, N_TRACE))
+    for i in range(N):
+        stats = np.zeros(N_STATS)
+        cost, _, diverged = closed_loop_core(x0s[i], ps[i], cps[i], k, steps, int(substeps[i]), q,
+                                             bool(quant[i]), amp, hp, empty, stats)
+        bad = diverged or not np.isfinite(cost)
+        ref[i, B_CF] = DIVERGED_COST if bad else cost
+        ref[i, B_DIVERGED] = float(bad)
+        ref[i, 2:] = stats
+    assert 0 < ref[:, B_DIVERGED].sum() < N
+    for lanes in (None, 7, 16):
+        got = evaluate_batch(x0s, ps, cps, k, steps, substeps, q, quant, amp, hp, lanes=lanes)
+        np.testing.assert_array_equal(got, ref)
+
+
+def test_plan_blocks_keeps_substeps_apart_and_balances_the_bins():
+    from fjr_rt.sim import plan_blocks
+
+    sub = np.array([2] * 80 + [4] * 80)
+    start, rows, bins = plan_blocks(sub, threads=2)
+    assert rows.sum() == 160 and (rows == 16).all()
+    for s0, r in zip(start, rows):
+        assert len(set(sub[s0:s0 + r])) == 1  # a block never mixes substeps
+    used = sorted(b for b in bins.ravel() if b >= 0)
+    assert used == list(range(len(start)))  # every block in exactly one bin
+    # 5 blocks of each: 2.5 + 2.5 of each kind is impossible, the LPT split is 3 x 4-substep +
+    # 2 x 2-substep against 2 x 4 + 3 x 2: within one 2-substep block's cost of each other
+    load = [sum(1.5 + sub[start[b]] for b in w if b >= 0) for w in bins]
+    assert abs(load[0] - load[1]) <= 1.5 + 4
+
+
+def test_voltage_pulse_shared_or_per_lane():
+    # the drive computes one pulse for a block whose lanes share it (vectorized) and one per
+    # lane otherwise: rows 0-99 share a pulse, rows 100-199 each have their own
+    cfg = _config("afc")
+    args = kernel_args(cfg)
+    x0s, ps, cps = _rows(cfg, seed=9)
+    rng = np.random.default_rng(10)
+    ps[:100, P_PULSE_AMP], ps[:100, P_PULSE_DELAY] = 4.0, 0.3
+    ps[:100, P_PULSE_PERIOD], ps[:100, P_PULSE_WIDTH] = 0.5, 0.3
+    ps[100:, P_PULSE_AMP] = rng.choice([0.0, -6.0, 3.0], 100)
+    ps[100:, P_PULSE_DELAY] = rng.uniform(0.0, 1.0, 100)
+    ps[100:, P_PULSE_PERIOD] = rng.uniform(0.1, 1.0, 100)
+    ps[100:, P_PULSE_WIDTH] = rng.uniform(0.0, 1.0, 100)
+    ref = _scalar(args, x0s, ps, cps)
+    _x0, _p, _cp, k, steps, substeps, q, quant, amp, hp = args
+    for lanes in (7, 16):
+        got = evaluate_batch(x0s, ps, cps, k, steps, substeps, q, quant, amp, hp, lanes=lanes)
+        np.testing.assert_array_equal(got, ref)
+    # and the pulse matters: without it the costs differ
+    ps[:, P_PULSE_AMP] = 0.0
+    assert not np.array_equal(_scalar(args, x0s, ps, cps)[:, B_CF], ref[:, B_CF])

@@ -51,14 +51,17 @@ class Target:
 TARGETS = (
     Target("control laws", "fjr_rt/controller.py",
            ("_saturate", "_filtered_error_rate", "_outer_pid", "_outer_ff", "gravity_deflection_lane",
-            "_inner_error", "_step_lane", "controller_step_lanes", "controller_step_inplace",
+            "_inner_error", "_store_strengths", "_end_period", "_afc_lanes", "_cascade_pd_lanes",
+            "_step_lane", "controller_step_lanes", "controller_step_inplace",
             "gravity_deflection", "controller_step", "theta_norm", "lowpass_coefficient", "trajectory"),
            ("tests/test_laws.py", "tests/test_afc_ff.py", "tests/test_closed_loop.py", "-k",
             "not stiff_reference and not kernel_plant_reproduces and not lockstep")),
     Target("fuzzy system", "fjr_rt/fuzzy.py", (),
            ("tests/test_laws.py", "tests/test_fuzzy.py", "-k", "afc or spot or closed_form or transposed or 3_iA")),
+    Target("exponential", "plant_emulator/elementary.py", (), ("tests/test_elementary.py",)),
     Target("plant derivative", "plant_emulator/dynamics.py",
-           ("voltage_pulse", "motor_voltage", "_motor_voltage_lanes", "derivatives_lane", "derivatives"),
+           ("pulse_of", "voltage_pulse", "motor_voltage", "_drive", "_motor_voltage_lanes", "derivatives_lane",
+            "derivatives"),
            ("tests/test_plant.py", "-k", "kernel_rhs_equals_reference or kernel_voltage")),
     Target("E2E check", "fjr_rt/protocol/e2e.py", (), ("tests/test_protocol_e2e.py",)),
     Target("codec", "fjr_rt/protocol/codec.py", ("_raw_bounds", "_layout", "to_physical", "is_integer", "mask"),
@@ -98,8 +101,8 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/fuzzy.py", "r = 2.0 * x * x if x <= 0.5 else r", "<= -> <"): _KNOT + " (0.5 either way at x = 0.5)",
     ("fjr_rt/fuzzy.py", "r = 1.0 - 2.0 * (x - 1.0) ** 2 if x <= 1.0 else 1.0", "<= -> <"):
         _KNOT + " (1 - 2 (x - 1)^2 = 1 at x = 1)",
-    ("plant_emulator/dynamics.py", "if u > umax:", "> -> >="): "at u == umax both branches give umax",
-    ("plant_emulator/dynamics.py", "elif u < -umax:", "< -> <="): "at u == -umax both branches give -umax",
+    ("plant_emulator/dynamics.py", "u = umax if u > umax else u", "> -> >="): "at u == umax both branches give umax",
+    ("plant_emulator/dynamics.py", "u = -umax if u < -umax else u", "< -> <="): "at u == -umax both branches give -umax",
     ("fjr_rt/protocol/codec.py", "while lo * scale + offset < minimum:", "< -> <="):
         "one step too far up is walked back by the next loop (down to the smallest raw value inside)",
     ("fjr_rt/protocol/codec.py", "while hi * scale + offset > maximum:", "> -> >="):
