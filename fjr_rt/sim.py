@@ -428,9 +428,10 @@ def block_lanes(n: int, lanes: int | None = None, threads: int | None = None) ->
 
 
 #: Relative cost of a block in :func:`plan_blocks`: CONTROL_COST + substeps per period (the
-#: controller and bookkeeping weigh about as much as 1.5 RK4 substeps: bench_sim.py --split);
-#: a scalar row costs SCALAR_COST of a SIMD block.
-CONTROL_COST = 1.5
+#: controller, sensors and bookkeeping weigh about one RK4 substep: bench_sim.py --split, afc
+#: 162 / 244 / 411 ns per period and lane at 1 / 2 / 4 substeps); a scalar row costs
+#: SCALAR_COST of a SIMD block.
+CONTROL_COST = 1.0
 SCALAR_COST = 0.3
 
 

@@ -140,10 +140,12 @@ def test_plan_blocks_keeps_substeps_apart_and_balances_the_bins():
         assert len(set(sub[s0:s0 + r])) == 1  # a block never mixes substeps
     used = sorted(b for b in bins.ravel() if b >= 0)
     assert used == list(range(len(start)))  # every block in exactly one bin
-    # 5 blocks of each: 2.5 + 2.5 of each kind is impossible, the LPT split is 3 x 4-substep +
-    # 2 x 2-substep against 2 x 4 + 3 x 2: within one 2-substep block's cost of each other
-    load = [sum(1.5 + sub[start[b]] for b in w if b >= 0) for w in bins]
-    assert abs(load[0] - load[1]) <= 1.5 + 4
+    # 5 blocks of each: an even split is impossible; longest-first keeps the two bins within
+    # one 4-substep block's cost of each other
+    from fjr_rt.sim import CONTROL_COST
+
+    load = [sum(CONTROL_COST + sub[start[b]] for b in w if b >= 0) for w in bins]
+    assert abs(load[0] - load[1]) <= CONTROL_COST + 4
 
 
 def test_voltage_pulse_shared_or_per_lane():
