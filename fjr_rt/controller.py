@@ -103,20 +103,28 @@ def _outer_ff(j, theta_d, theta, cp, st, lane):
     err = theta_d - theta
     d_err = _filtered_error_rate(j, err, cp, st, lane)
     sat = st[j, S_SAT_DIR, lane]
-    # a positive E asks for more rotor angle, i.e. more positive voltage
-    if cp[C_ANTI_WINDUP, lane] == 0.0 or sat == 0.0 or sat * err < 0.0:
-        st[j, S_INTEGRAL, lane] += ts * err
+    # a positive E asks for more rotor angle, i.e. more positive voltage (a select, no branch)
+    grow = (cp[C_ANTI_WINDUP, lane] == 0.0) | (sat == 0.0) | (sat * err < 0.0)
+    integral = st[j, S_INTEGRAL, lane]
+    st[j, S_INTEGRAL, lane] = integral + ts * err if grow else integral
     link = theta_d + cp[C_KP, lane] * err + cp[C_KD, lane] * d_err + cp[C_KI, lane] * st[j, S_INTEGRAL, lane]
     return link / cp[C_GEAR_NOM, lane]
 
 
 @cached_njit(inline="always")
+def _deflection_of(j, c12, c1, cp, lane):
+    """Nominal static spring deflection of joint j (link rad) from c12 = cos(theta_d1 + theta_d2)
+    and c1 = cos(theta_d1)."""
+    if j == 0:
+        return (cp[C_GRAV_A, lane] * c12 + cp[C_GRAV_B, lane] * c1) / cp[C_K_NOM1, lane]
+    return cp[C_GRAV_A, lane] * c12 / cp[C_K_NOM2, lane]
+
+
+@cached_njit(inline="always")
 def gravity_deflection_lane(j, theta_d, cp, lane):
     """Nominal static spring deflection g_j(theta_d) / K_j of joint j (link rad)."""
-    c12 = math.cos(theta_d[0, lane] + theta_d[1, lane])
-    if j == 0:
-        return (cp[C_GRAV_A, lane] * c12 + cp[C_GRAV_B, lane] * math.cos(theta_d[0, lane])) / cp[C_K_NOM1, lane]
-    return cp[C_GRAV_A, lane] * c12 / cp[C_K_NOM2, lane]
+    return _deflection_of(j, math.cos(theta_d[0, lane] + theta_d[1, lane]), math.cos(theta_d[0, lane]),
+                          cp, lane)
 
 
 @cached_njit(inline="always")
@@ -198,6 +206,55 @@ def _afc_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes):
 
 
 @cached_njit(inline="always")
+def _afc_ff_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes):
+    """afc_ff (ours): the fuzzy inner loop under a feed-forward outer loop with anti-windup,
+    optional gravity feed-forward, slew limit, leakage and a box on Theta (selects only)."""
+    # The gravity deflection first, into diag's theta_md slot (the law overwrites it with
+    # theta_md): the cosines are libm calls, which would keep the law's loop scalar. A batch
+    # block shares one reference: the cosines once for all lanes (that loop vectorizes).
+    same = True
+    for lane in range(lanes):
+        same = same & (theta_d[0, lane] == theta_d[0, 0]) & (theta_d[1, lane] == theta_d[1, 0])
+    if same:
+        c12 = math.cos(theta_d[0, 0] + theta_d[1, 0])
+        c1 = math.cos(theta_d[0, 0])
+        for lane in range(lanes):
+            diag[j, D_THETA_MD, lane] = _deflection_of(j, c12, c1, cp, lane)
+    else:
+        for lane in range(lanes):
+            diag[j, D_THETA_MD, lane] = gravity_deflection_lane(j, theta_d, cp, lane)
+    for lane in range(lanes):
+        ts = cp[C_TS, lane]
+        kb = cp[C_KB, lane]
+        umax = cp[C_UMAX, lane]
+        started = st[j, S_STARTED, lane]
+        g = diag[j, D_THETA_MD, lane] / cp[C_GEAR_NOM, lane]
+        theta_md = _outer_ff(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+        theta_md = theta_md + g if cp[C_GRAV_FF, lane] != 0.0 else theta_md
+        e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
+        _store_strengths(diag, j, lane, firing_strengths_of(e, de, cp[C_SIGMA, lane]))
+        u_d = 0.0
+        for k in range(N_RULES):
+            u_d += st[j, S_THETA + k, lane] * diag[j, D_XI + k, lane]
+        u_fuzzy = u_d + kb * e
+        slew = cp[C_SLEW, lane]
+        du_max = slew * ts
+        u_prev = st[j, S_U_PREV, lane]
+        hi = u_prev + du_max
+        lo = u_prev - du_max
+        u_limited = hi if u_fuzzy > hi else (lo if u_fuzzy < lo else u_fuzzy)
+        u = _saturate(u_limited if (slew > 0.0) & (started != 0.0) else u_fuzzy, umax)
+        gain = ts * cp[C_GAMMA1, lane] * e / kb
+        leak = ts * cp[C_LEAK, lane]
+        box = cp[C_THETA_BOX, lane]
+        for k in range(N_RULES):
+            th = st[j, S_THETA + k, lane] + gain * diag[j, D_XI + k, lane] - leak * st[j, S_THETA + k, lane]
+            boxed = box if th > box else (-box if th < -box else th)
+            st[j, S_THETA + k, lane] = boxed if box > 0.0 else th
+        _end_period(j, u, theta_md, e, de, theta_d, theta, ia, cp, st, u_out, diag, lane)
+
+
+@cached_njit(inline="always")
 def _cascade_pd_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes):
     """Cascade PD: a PD inner loop on the rotor angle under the PID outer loop."""
     for lane in range(lanes):
@@ -209,56 +266,24 @@ def _cascade_pd_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes
 
 @cached_njit(inline="always")
 def _step_lane(kind, j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
-    """One period of joint ``j`` of lane ``lane`` for the other kinds (afc_ff, fbl)."""
+    """One period of joint ``j`` of lane ``lane`` for the kinds without a lane-loop function
+    (fbl: law (12) with the nominal motor model)."""
     ts = cp[C_TS, lane]
     kb = cp[C_KB, lane]
-    umax = cp[C_UMAX, lane]
     started = st[j, S_STARTED, lane]
     theta_md_prev = st[j, S_THETA_MD_PREV, lane]
-    if kind == KIND_AFC_FF:
-        theta_md = _outer_ff(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
-        if cp[C_GRAV_FF, lane] != 0.0:
-            theta_md += gravity_deflection_lane(j, theta_d, cp, lane) / cp[C_GEAR_NOM, lane]
-    else:
-        theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
+    theta_md = _outer_pid(j, theta_d[j, lane], theta[j, lane], cp, st, lane)
     e, de = _inner_error(j, theta_md, theta_m[j, lane], cp, st, lane)
-    if kind == KIND_AFC_FF:
-        _store_strengths(diag, j, lane, firing_strengths_of(e, de, cp[C_SIGMA, lane]))
-        u_d = 0.0
-        for k in range(N_RULES):
-            u_d += st[j, S_THETA + k, lane] * diag[j, D_XI + k, lane]
-        u = u_d + kb * e
-        slew = cp[C_SLEW, lane]
-        if slew > 0.0 and started != 0.0:
-            du_max = slew * ts
-            u_prev = st[j, S_U_PREV, lane]
-            if u > u_prev + du_max:
-                u = u_prev + du_max
-            elif u < u_prev - du_max:
-                u = u_prev - du_max
-        u = _saturate(u, umax)
-        gain = ts * cp[C_GAMMA1, lane] * e / kb
-        leak = ts * cp[C_LEAK, lane]
-        box = cp[C_THETA_BOX, lane]
-        for k in range(N_RULES):
-            th = st[j, S_THETA + k, lane] + gain * diag[j, D_XI + k, lane] - leak * st[j, S_THETA + k, lane]
-            if box > 0.0:
-                if th > box:
-                    th = box
-                elif th < -box:
-                    th = -box
-            st[j, S_THETA + k, lane] = th
-    else:  # KIND_FBL: law (12) with the nominal motor model
-        if started == 0.0:
-            d_ia = 0.0
-            d_theta_md = 0.0
-        else:
-            d_ia = (ia[j, lane] - st[j, S_IA_PREV, lane]) / ts
-            d_theta_md = (theta_md - theta_md_prev) / ts
-        u = _saturate(
-            cp[C_R_NOM, lane] * ia[j, lane] + cp[C_L_NOM, lane] * d_ia + kb * (d_theta_md + cp[C_FBL_ALPHA, lane] * e),
-            umax,
-        )
+    if started == 0.0:
+        d_ia = 0.0
+        d_theta_md = 0.0
+    else:
+        d_ia = (ia[j, lane] - st[j, S_IA_PREV, lane]) / ts
+        d_theta_md = (theta_md - theta_md_prev) / ts
+    u = _saturate(
+        cp[C_R_NOM, lane] * ia[j, lane] + cp[C_L_NOM, lane] * d_ia + kb * (d_theta_md + cp[C_FBL_ALPHA, lane] * e),
+        cp[C_UMAX, lane],
+    )
     _end_period(j, u, theta_md, e, de, theta_d, theta, ia, cp, st, u_out, diag, lane)
 
 
@@ -272,6 +297,8 @@ def controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag
     for j in range(2):
         if kind == KIND_AFC:
             _afc_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes)
+        elif kind == KIND_AFC_FF:
+            _afc_ff_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes)
         elif kind == KIND_CASCADE_PD:
             _cascade_pd_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes)
         else:
