@@ -479,13 +479,13 @@ def evaluate_batch(x0s: np.ndarray, ps: np.ndarray, cps: np.ndarray, kind: int, 
                    substeps: int | np.ndarray, q: np.ndarray, quant: bool | np.ndarray,
                    amp: np.ndarray, half_period: float, lanes: int | None = None) -> np.ndarray:
     """:func:`batch_kernel` of the rows (x0s, ps, cps); ``substeps`` and ``quant`` are one
-    value for every row or one per row (the rows are grouped by substeps for the blocks and
-    the results returned in the input's order)."""
+    value for every row or one per row (the rows are grouped by substeps for the blocks, and
+    by quantization within, and the results returned in the input's order)."""
     cps = np.ascontiguousarray(np.atleast_2d(cps), dtype=np.float64)
     n = cps.shape[0]
     sub = np.broadcast_to(np.asarray(substeps, dtype=np.int64), (n,))
     qnt = np.broadcast_to(np.asarray(quant, dtype=np.bool_), (n,))
-    order = np.argsort(sub, kind="stable")
+    order = np.lexsort((qnt, sub))  # by substeps (blocks), then quantization (fewer mixed blocks)
     sub_s = np.ascontiguousarray(sub[order])
     block_start, block_rows, bins = plan_blocks(sub_s, lanes)
     raw = batch_kernel(np.ascontiguousarray(np.asarray(x0s, dtype=np.float64)[order]),
