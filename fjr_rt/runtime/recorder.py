@@ -10,14 +10,19 @@ After a kill the files are complete up to the last flush; after a clean stop, co
 
 The real-time cycle only appends: :meth:`RunRecorder.row` queues the values as they are and
 :meth:`RunRecorder.frame` queues the message; a writer thread formats them (shortest-repr
-CSV, candump lines), writes and flushes every ``flush_interval / 2`` (<= 50 ms by default),
-yielding the interpreter to the cycle every 100 us of formatting. Lossless: the queues are
-unbounded between drains (a drain empties them) and :meth:`close` drains what is left.
+CSV, candump lines) and writes them. It runs when the cycle is done: :meth:`maybe_flush`,
+called after each cycle, kicks it, and it formats for at most ``DRAIN_BUDGET`` (the cycle
+sleeps in the bus until its next deadline meanwhile), yielding the interpreter every 100 us.
+Without kicks, and whenever ``flush_interval / 2`` (50 ms by default) has passed since the
+queues were last empty, it drains them completely; the files are flushed at least every
+``flush_interval / 2`` while anything is written. Lossless: the queues are unbounded between
+drains and :meth:`close` drains what is left.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 import threading
 import time
@@ -58,6 +63,13 @@ class RunRecorder:
     #: error; with one item, a busy lock-step cycle starved the writer, whose record then
     #: lagged by most of a second)
     YIELD_AFTER = 1e-4
+    #: formatting time the writer spends after each cycle's :meth:`maybe_flush` (its kick),
+    #: s: right after a cycle the loop sleeps in the bus until its next deadline, so the
+    #: writer formats while the cycle does not need the interpreter; what is left waits for
+    #: the next kick (one row or frame takes 5-20 us: 1 kHz of kicks drains ~10x the rate a
+    #: 1 ms pair records). Without kicks (a lock-step wait, the start) it drains every
+    #: flush_interval / 2 as before, and always completely once that long has passed.
+    DRAIN_BUDGET = 3e-4
 
     def __init__(self, out_dir: str | Path, columns: Sequence[str], channel: str = "can0",
                  flush_interval: float = FLUSH_INTERVAL, writer_thread: bool = True) -> None:
@@ -81,6 +93,8 @@ class RunRecorder:
         self.frames_written = 0
         self.closed = False
         self._stop = threading.Event()
+        self._kick = threading.Event()
+        self._last_full_drain = time.monotonic()
         self._writer: threading.Thread | None = None
         self.writer_error: BaseException | None = None
         if writer_thread:
@@ -105,42 +119,65 @@ class RunRecorder:
         self._events.write(json.dumps(rec, default=str) + "\n")
 
     # -- writing (writer thread, or the caller without one) -----------------------------
-    def _drain(self, yield_between_chunks: bool) -> None:
+    def _drain(self, yield_between_chunks: bool, budget: float | None = None) -> None:
+        """Format and write what is queued (at most ``budget`` s of it, if given), then flush
+        the files unless this was a budgeted drain less than flush_interval / 2 after the
+        last flush."""
         with self._drain_lock:
             rows = self._pending_rows
             frames = self._pending_frames
             lines: list[str] = []
-            slice_end = time.perf_counter() + self.YIELD_AFTER
+            start = time.perf_counter()
+            end = math.inf if budget is None else start + budget
+            slice_end = start + self.YIELD_AFTER
 
-            def pace() -> None:
+            def pace() -> bool:
+                """Yield the interpreter every YIELD_AFTER; False once the budget is spent."""
                 nonlocal slice_end
-                if yield_between_chunks and time.perf_counter() >= slice_end:
+                t = time.perf_counter()
+                if yield_between_chunks and t >= slice_end:
                     time.sleep(0)
-                    slice_end = time.perf_counter() + self.YIELD_AFTER
+                    t = time.perf_counter()
+                    slice_end = t + self.YIELD_AFTER
+                return t < end
 
             while rows:
                 lines.append(",".join(map(_fmt, rows.popleft())))
-                pace()
+                if not pace():
+                    break
             if lines:
                 self._trace.write("\n".join(lines) + "\n")
-            while frames:
+            while frames and time.perf_counter() < end:
                 self._frame_writer.on_message_received(frames.popleft())
-                pace()
-            self._trace.flush()
-            self._frames.flush()
-            self._events.flush()
-            self._last_flush = time.monotonic()
+                if not pace():
+                    break
+            t = time.monotonic()
+            if not rows and not frames:
+                self._last_full_drain = t
+            if budget is None or t - self._last_flush >= self.flush_interval / 2:
+                self._trace.flush()
+                self._frames.flush()
+                self._events.flush()
+                self._last_flush = t
 
     def _writer_loop(self) -> None:
         try:
-            while not self._stop.wait(self.flush_interval / 2):
-                self._drain(True)
+            while not self._stop.is_set():
+                kicked = self._kick.wait(self.flush_interval / 2)
+                self._kick.clear()
+                if self._stop.is_set():
+                    break
+                overdue = time.monotonic() - self._last_full_drain >= self.flush_interval / 2
+                self._drain(True, self.DRAIN_BUDGET if kicked and not overdue else None)
         except BaseException as exc:  # noqa: BLE001 - kept for close(); the cycle must not die
             self.writer_error = exc
 
     def maybe_flush(self, t: float | None = None) -> None:
-        """Flush if ``flush_interval`` has passed (a no-op while the writer thread runs)."""
+        """Called after each cycle: lets the writer thread format now, while the cycle waits
+        for its next deadline; without a writer thread, flushes if ``flush_interval`` has
+        passed."""
         if self._writer is not None and self._writer.is_alive():
+            self._kick.set()
             return
         t = time.monotonic() if t is None else t
         if t - self._last_flush >= self.flush_interval:
@@ -157,6 +194,7 @@ class RunRecorder:
         if self.closed:
             return
         self._stop.set()
+        self._kick.set()
         if self._writer is not None:
             self._writer.join()
         self.flush()
