@@ -20,6 +20,9 @@ result for normal results (tests/test_elementary.py); exp(0) = 1 exactly; x > 70
 
 from __future__ import annotations
 
+import struct
+
+import numba
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
@@ -63,6 +66,14 @@ def _float_of(typingctx, bits):
         return builder.bitcast(args[0], ir.DoubleType())
 
     return types.float64(types.int64), codegen
+
+
+if getattr(numba.config, "DISABLE_JIT", False):  # NUMBA_DISABLE_JIT=1 (tools/mutate.py): plain Python
+    def _bits_of(x):  # type: ignore[no-redef, misc]
+        return struct.unpack("<q", struct.pack("<d", x))[0]
+
+    def _float_of(bits):  # type: ignore[no-redef, misc]
+        return struct.unpack("<d", struct.pack("<Q", bits & 0xFFFFFFFFFFFFFFFF))[0]
 
 
 @cached_njit(inline="always")

@@ -65,3 +65,19 @@ def test_powers_of_e_at_integers_are_monotone():
     ref = _libm(x)
     normal = ref >= TINY
     assert (np.abs(got - ref)[normal] <= np.spacing(ref[normal])).all()
+
+
+def test_plain_python_with_the_jit_off_gives_the_same_numbers():
+    # tools/mutate.py runs the kernels with NUMBA_DISABLE_JIT=1: the bit casts then fall back
+    # to struct, and exp must give what the compiled code gives
+    import os
+    import subprocess
+    import sys
+
+    xs = [-1.5, 0.0, 3.25, -700.0, -745.0, 709.5, -30.125]
+    code = ("from plant_emulator.elementary import exp\n"
+            f"print(' '.join(repr(exp(x)) for x in {xs!r}))")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert [float(v) for v in out] == _eval(np.array(xs)).tolist()
