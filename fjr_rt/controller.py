@@ -78,7 +78,7 @@ def _filtered_error_rate(j, err, cp, st, lane):
     """Low-passed backward difference of the outer-loop error E (rad/s; 0 at the first step).
     Updates the filter state and the previous error in st."""
     d_raw = (err - st[j, S_E_PREV, lane]) / cp[C_TS, lane]
-    d_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else d_raw  # a select: see _step_lane
+    d_raw = 0.0 if st[j, S_STARTED, lane] == 0.0 else d_raw  # a select: the lane loop vectorizes (docs/performance.md)
     a = cp[C_ALPHA_OUTER, lane]
     d_err = a * st[j, S_DE_FILT, lane] + (1.0 - a) * d_raw
     st[j, S_DE_FILT, lane] = d_err
@@ -249,8 +249,7 @@ def _afc_ff_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes):
         box = cp[C_THETA_BOX, lane]
         for k in range(N_RULES):
             th = st[j, S_THETA + k, lane] + gain * diag[j, D_XI + k, lane] - leak * st[j, S_THETA + k, lane]
-            boxed = box if th > box else (-box if th < -box else th)
-            st[j, S_THETA + k, lane] = boxed if box > 0.0 else th
+            st[j, S_THETA + k, lane] = _saturate(th, box) if box > 0.0 else th
         _end_period(j, u, theta_md, e, de, theta_d, theta, ia, cp, st, u_out, diag, lane)
 
 
@@ -265,9 +264,8 @@ def _cascade_pd_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes
 
 
 @cached_njit(inline="always")
-def _step_lane(kind, j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
-    """One period of joint ``j`` of lane ``lane`` for the kinds without a lane-loop function
-    (fbl: law (12) with the nominal motor model)."""
+def _fbl_lane(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
+    """fbl: law (12) with the nominal motor model, one period of joint ``j`` of lane ``lane``."""
     ts = cp[C_TS, lane]
     kb = cp[C_KB, lane]
     started = st[j, S_STARTED, lane]
@@ -291,8 +289,7 @@ def _step_lane(kind, j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane):
 def controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes) -> None:
     """One control period of ``lanes`` independent controllers of one ``kind`` (both joints).
     The kind is dispatched once, outside the loops over lanes, so each loop is branch-free
-    over the kind; a new kind is a new branch here and a law (a ``*_lanes`` function, or a
-    branch of :func:`_step_lane`).
+    over the kind; a new kind is a new branch here and a law (a ``*_lanes`` function).
     """
     for j in range(2):
         if kind == KIND_AFC:
@@ -301,9 +298,9 @@ def controller_step_lanes(kind, st, theta, theta_m, ia, theta_d, cp, u_out, diag
             _afc_ff_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes)
         elif kind == KIND_CASCADE_PD:
             _cascade_pd_lanes(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lanes)
-        else:
+        else:  # KIND_FBL (scalar: its started-branches stay branches)
             for lane in range(lanes):
-                _step_lane(kind, j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
+                _fbl_lane(j, st, theta, theta_m, ia, theta_d, cp, u_out, diag, lane)
 
 
 @cached_njit

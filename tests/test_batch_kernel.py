@@ -58,14 +58,18 @@ def _rows(cfg, seed: int):
     return x0s, ps, cps
 
 
-def _scalar(args, x0s, ps, cps):
-    _x0, _p, _cp, kind, steps, substeps, q, quant, amp, hp = args
-    out = np.empty((len(cps), 2 + N_STATS))
+def _scalar(args, x0s, ps, cps, substeps=None, quant=None):
+    """The scalar kernel row by row; ``substeps`` / ``quant`` per row (default: ``args``')."""
+    _x0, _p, _cp, kind, steps, sub, q, qnt, amp, hp = args
+    n = len(cps)
+    substeps = np.full(n, sub) if substeps is None else substeps
+    quant = np.full(n, qnt) if quant is None else quant
+    out = np.empty((n, 2 + N_STATS))
     empty = np.zeros((0, N_TRACE))
-    for i in range(len(cps)):
+    for i in range(n):
         stats = np.zeros(N_STATS)
-        cost, _, diverged = closed_loop_core(x0s[i], ps[i], cps[i], kind, steps, substeps, q,
-                                             quant, amp, hp, empty, stats)
+        cost, _, diverged = closed_loop_core(x0s[i], ps[i], cps[i], kind, steps, int(substeps[i]), q,
+                                             bool(quant[i]), amp, hp, empty, stats)
         bad = diverged or not np.isfinite(cost)
         out[i, B_CF] = DIVERGED_COST if bad else cost
         out[i, B_DIVERGED] = float(bad)
@@ -114,16 +118,7 @@ def test_rows_of_mixed_structure_share_one_batch():
     rng = np.random.default_rng(6)
     quant = rng.random(N) < 0.5
     substeps = rng.choice([1, 2, 4], N)
-    ref = np.empty((N, 2 + N_STATS))
-    empty = np.zeros((0, N_TRACE))
-    for i in range(N):
-        stats = np.zeros(N_STATS)
-        cost, _, diverged = closed_loop_core(x0s[i], ps[i], cps[i], k, steps, int(substeps[i]), q,
-                                             bool(quant[i]), amp, hp, empty, stats)
-        bad = diverged or not np.isfinite(cost)
-        ref[i, B_CF] = DIVERGED_COST if bad else cost
-        ref[i, B_DIVERGED] = float(bad)
-        ref[i, 2:] = stats
+    ref = _scalar(args, x0s, ps, cps, substeps, quant)
     assert 0 < ref[:, B_DIVERGED].sum() < N
     for lanes in (None, 7, 16):
         got = evaluate_batch(x0s, ps, cps, k, steps, substeps, q, quant, amp, hp, lanes=lanes)

@@ -47,7 +47,7 @@ def test_equivalent_mutants_name_existing_lines():
 
 def test_functions_called_by_a_mutated_function_are_mutated_too():
     """A listed function's callees in the same module are listed too (the wrapper -> kernel
-    chain: controller_step -> controller_step_inplace -> controller_step_lanes -> _step_lane)."""
+    chain: controller_step -> controller_step_inplace -> controller_step_lanes -> _afc_lanes)."""
     mutate = _mutate()
     for t in mutate.TARGETS:
         if not t.functions:

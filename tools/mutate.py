@@ -53,7 +53,7 @@ TARGETS = (
            ("_saturate", "_filtered_error_rate", "_outer_pid", "_outer_ff", "_deflection_of",
             "gravity_deflection_lane",
             "_inner_error", "_store_strengths", "_end_period", "_afc_lanes", "_afc_ff_lanes", "_cascade_pd_lanes",
-            "_step_lane", "controller_step_lanes", "controller_step_inplace",
+            "_fbl_lane", "controller_step_lanes", "controller_step_inplace",
             "gravity_deflection", "controller_step", "theta_norm", "lowpass_coefficient", "trajectory"),
            ("tests/test_laws.py", "tests/test_afc_ff.py", "tests/test_closed_loop.py", "-k",
             "not stiff_reference and not kernel_plant_reproduces and not lockstep")),
@@ -95,8 +95,6 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
         _TIE + " (u = u_prev + du_max)",
     ("fjr_rt/controller.py", "u_limited = hi if u_fuzzy > hi else (lo if u_fuzzy < lo else u_fuzzy)", "< -> <="):
         _TIE + " (u = u_prev - du_max)",
-    ("fjr_rt/controller.py", "boxed = box if th > box else (-box if th < -box else th)", "> -> >="): _TIE + " (th = box)",
-    ("fjr_rt/controller.py", "boxed = box if th > box else (-box if th < -box else th)", "< -> <="): _TIE + " (th = -box)",
     ("fjr_rt/fuzzy.py", "return 1.0 if x <= -1.0 else r", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
     ("fjr_rt/fuzzy.py", "r = 1.0 - 2.0 * (x + 1.0) ** 2 if x <= -0.5 else r", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
     ("fjr_rt/fuzzy.py", "r = 2.0 * x * x if x <= 0.0 else 0.0", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = +-0)",
