@@ -57,6 +57,18 @@ def test_special_values_as_libm():
     assert (got[10:] == 0.0).all()
 
 
+def test_the_exact_edges_of_the_finite_range():
+    # libm at the thresholds themselves: exp(709.782712893384) is finite (1.797693134862273e308),
+    # exp(-745.1332191019411) the smallest subnormal; one ulp beyond either, +inf and 0
+    from plant_emulator.elementary import _OVERFLOW, _UNDERFLOW
+
+    x = np.array([_OVERFLOW, _UNDERFLOW, np.nextafter(_OVERFLOW, np.inf), np.nextafter(_UNDERFLOW, -np.inf)])
+    got = _eval(x)
+    assert got[0] == math.exp(_OVERFLOW) and math.isfinite(got[0]) and got[0] > 1.797e308
+    assert got[1] == math.exp(_UNDERFLOW) == 5e-324
+    assert got[2] == math.inf and got[3] == 0.0
+
+
 def test_powers_of_e_at_integers_are_monotone():
     # the 2^k scaling: every integer k from the underflow to the overflow edge
     x = np.arange(-745.0, 710.0)

@@ -46,6 +46,7 @@ class Target:
     path: str
     functions: tuple[str, ...]  # empty: every function of the module
     tests: tuple[str, ...]  # pytest arguments
+    compiled: bool = False  # run the tests with the JIT on (code that only exists compiled)
 
 
 TARGETS = (
@@ -59,7 +60,9 @@ TARGETS = (
             "not stiff_reference and not kernel_plant_reproduces and not lockstep")),
     Target("fuzzy system", "fjr_rt/fuzzy.py", (),
            ("tests/test_laws.py", "tests/test_fuzzy.py", "-k", "afc or spot or closed_form or transposed or 3_iA")),
-    Target("exponential", "plant_emulator/elementary.py", (), ("tests/test_elementary.py",)),
+    # compiled: the bit casts are numba intrinsics (LLVM code generation), which plain Python
+    # replaces by a struct fallback; each mutant re-compiles exp (a few seconds)
+    Target("exponential", "plant_emulator/elementary.py", (), ("tests/test_elementary.py",), compiled=True),
     Target("plant derivative", "plant_emulator/dynamics.py",
            ("pulse_of", "voltage_pulse", "motor_voltage", "_drive", "_motor_voltage_lanes", "derivatives_lane",
             "derivatives"),
@@ -86,6 +89,11 @@ _CLAMP = ("the walk stops one or two counts past the bit range at most, and the 
 _TIE = "at the tie the limit assigns the value the variable already has"
 _WALK_LO = "while (lo - 1) * scale + offset >= minimum and lo - 1 >= lo_bits:"
 _WALK_HI = "while (hi + 1) * scale + offset <= maximum and hi + 1 <= hi_bits:"
+_K1_SPLIT = "k1 = ((k * 0.5 - 0.25) + _ROUND) - _ROUND  # floor(k / 2): k / 2 is integral or half-integral"
+_SPLIT = ("any split k = k1 + k2 with 2^k1, 2^k2 and y 2^k1 normal gives the same float: y 2^k1 is exact "
+          "and the second product is the one correctly rounded y 2^k; for k in [-1075, 1024] the mutated "
+          "split stays in [-539, 513] (and the rounding never meets a tie: k / 2 -+ 0.25 or 1.25 ends "
+          "in .25 or .75)")
 EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/controller.py", "u = umax if u > umax else u", "> -> >="): "at u == umax both branches give umax",
     ("fjr_rt/controller.py", "return -umax if u < -umax else u", "< -> <="): "at u == -umax both branches give -umax",
@@ -117,6 +125,14 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
         "the encoder's v / 1 and floor(v + 0.5) are exact below 2^53, and the E2E layout (crc 0|8, counter "
         "8|4, DLC 8) leaves at most 52 data bits, the value clamped to them first "
         "(test_widest_integer_signals_are_exact_like_cantools)",
+    ("plant_emulator/elementary.py", "xc = x if ok else 0.0", "0.0 -> 1.0"):
+        "xc only matters when ok: otherwise the last select replaces the result (exp(1) is finite, "
+        "no float64 exception is raised or observed in numba)",
+    ("plant_emulator/elementary.py", _K1_SPLIT, "- -> +", 11): _SPLIT + " (k1 = ceil(k / 2))",
+    ("plant_emulator/elementary.py", _K1_SPLIT, "0.25 -> 1.25"): _SPLIT + " (k1 = floor(k / 2) - 1)",
+    ("plant_emulator/elementary.py", 'e = e if ok else (float("inf") if x > _OVERFLOW else 0.0)', "> -> >="):
+        "the inner select is reached only when not ok, that is x < _UNDERFLOW, x > _OVERFLOW or NaN: "
+        "never at x == _OVERFLOW (test_the_exact_edges_of_the_finite_range checks that edge)",
     ("fjr_rt/tuning/pso.py", "out = (x < lb) | (x > ub)  # components on or inside the walls are untouched", "< -> <="):
         "reflect of a component on the lower wall: k = 0, y = 0, so x stays lb and v is kept",
     ("fjr_rt/tuning/ga.py", "do_pair = gen.random(n) < prob", "< -> <="):
@@ -285,8 +301,10 @@ class _FirstFailure:
             self.nodeid = report.nodeid
 
 
-def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[str, float, str]:
-    """Fork; in the child import the (mutated) copy and run pytest.
+def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float,
+              compiled: bool = False) -> tuple[str, float, str]:
+    """Fork; in the child import the (mutated) copy and run pytest, with the JIT off unless
+    ``compiled`` (then into a numba cache inside the copy).
     ('killed' | 'survived' | 'timeout', seconds, the first failing test or '')."""
     t0 = time.perf_counter()
     note = copy_root / ".first-failure"
@@ -295,6 +313,12 @@ def run_child(copy_root: Path, tests: tuple[str, ...], timeout: float) -> tuple[
     if pid == 0:  # child
         try:
             os.chdir(copy_root)
+            if compiled:
+                import numba
+
+                numba.config.DISABLE_JIT = False
+                os.environ.pop("NUMBA_DISABLE_JIT", None)
+                os.environ["NUMBA_CACHE_DIR"] = str(copy_root / ".numba-cache")
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, 1)
             os.dup2(devnull, 2)
@@ -379,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
             original = src_path.read_text()
             tree = ast.parse(original)
             lines = original.splitlines()
-            status, base, _ = run_child(root, target.tests, 600.0)
+            status, base, _ = run_child(root, target.tests, 600.0, target.compiled)
             if status != "survived":
                 print(f"{target.name}: the tests fail on the unmutated source; skipped", flush=True)
                 continue
@@ -402,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
                 elif not args.list:
                     src_path.write_text(text)
                     try:
-                        m.status, m.seconds, m.killed_by = run_child(root, target.tests, timeout)
+                        m.status, m.seconds, m.killed_by = run_child(root, target.tests, timeout, target.compiled)
                     finally:
                         src_path.write_text(original)
                 results.append(m)
