@@ -146,6 +146,7 @@ def main(argv=None) -> int:
         late = c[:, cols.index("late_us")]
         comp = c[:, cols.index("compute_us")]
         esum = json.loads((out / "emulator" / "summary.json").read_text())
+        csum = json.loads((out / "controller" / "summary.json").read_text())
     print(f"  load average after the pair {load()}")
     l50, l99, l999 = pct(late)
     c50, c99, c999 = pct(comp)
@@ -158,6 +159,15 @@ def main(argv=None) -> int:
         print(f"emulator   compute       p50 {ec.get('median_us', float('nan')):8.1f}  p99 "
               f"{ec.get('p99_us', float('nan')):8.1f}  max {ec.get('max_us', float('nan')):8.1f} us "
               f"(target p99 <= 150 us)")
+    # where compute goes: inside the interface's send calls (kernel + python-can packing, per
+    # cycle) and the rest, the node's own work
+    for role, summ in (("controller", csum), ("emulator", esum)):
+        snd, own, cyc = _find(summ, "compute_sending"), _find(summ, "compute_own"), _find(summ, "timing")
+        frames = summ.get("frames_sent_total") or _find_value(summ, "frames_sent_total")
+        if snd and own:
+            per = f", {frames / cyc['cycles']:.2f} frames sent per cycle" if frames and cyc and cyc.get("cycles") else ""
+            print(f"  {role:<10} of compute: in bus.send p50 {snd['median_us']:7.1f}  p99 {snd['p99_us']:7.1f} us; "
+                  f"own work p50 {own['median_us']:7.1f}  p99 {own['p99_us']:7.1f} us{per}")
     if not args.no_cyclictest:
         ct = cyclictest(args.duration)
         if ct is None:
@@ -170,6 +180,18 @@ def main(argv=None) -> int:
     if args.pieces:
         cycle_pieces()
     return 0
+
+
+def _find_value(d, key):
+    """The first non-dict value under ``key`` anywhere in a nested summary."""
+    if isinstance(d, dict):
+        if key in d and not isinstance(d[key], dict):
+            return d[key]
+        for v in d.values():
+            r = _find_value(v, key)
+            if r is not None:
+                return r
+    return None
 
 
 def _find(d, key):

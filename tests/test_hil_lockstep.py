@@ -63,6 +63,10 @@ def test_lockstep_two_processes_equal_offline_bit_for_bit(case, auth, procs, hil
     assert s["state"] == "stopped" and s["fault_reason"] is None
     es = emu.summary()
     assert es["latches"] == 0 and es["stop_signal"] == "SIGTERM"
+    for d in (s, es):  # each cycle's time inside bus.send is measured, and is part of its compute
+        t = d["timing"]
+        assert 0.0 < t["compute_sending"]["median_us"] < t["compute"]["median_us"], t
+        assert 0.0 < t["compute_own"]["median_us"] < t["compute"]["median_us"], t
     for d in (s, es):  # nothing rejected on a clean lock-step run
         counts = d["frames_received"]["counts"]
         assert counts["ERROR"] == counts["WRONG_SEQUENCE"] == counts["REPEATED"] == 0, counts

@@ -19,6 +19,12 @@ from ..config import ConfigError
 
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
+#: IPv4 TTL / IPv6 hop limit of udp_multicast frames unless ``--bus-kwargs hop_limit=N`` says
+#: otherwise: 0 keeps them on this host (the kernel delivers the looped-back copy to every
+#: local member and sends nothing on the network), where python-can's default, 1, also puts
+#: every frame on the LAN: the frames of a drive would leave the host, and each send paid
+#: for the network device as well (about 10 us per frame on this VM, benchmarks/bench_rt.py)
+UDP_HOP_LIMIT = 0
 
 
 class BusWrapper(can.BusABC):
@@ -82,6 +88,7 @@ def bus_config(ns: argparse.Namespace) -> dict[str, Any]:
     config.setdefault("channel", os.environ.get("CAN_CHANNEL", DEFAULT_CHANNEL))
     if config["interface"] == "udp_multicast":
         config.setdefault("fd", False)  # classic CAN frames
+        config.setdefault("hop_limit", UDP_HOP_LIMIT)
     return config
 
 

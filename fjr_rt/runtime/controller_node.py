@@ -223,6 +223,7 @@ class ControllerNode(BusNode):
     def control(self, k: int, late: float, fb_age: float) -> None:
         """Cycle k: controller step on the newest feedback, command on the bus, trace row."""
         t0 = now()
+        self.send_time = 0.0
         t = k * self.ts
         self.theta_d[0] = trajectory(t, self.amp[0], self.half_period)
         self.theta_d[1] = trajectory(t, self.amp[1], self.half_period)
@@ -237,7 +238,7 @@ class ControllerNode(BusNode):
         if k < self.steps:
             self._send_command(k)
         compute = now() - t0
-        self.stats.add(late, compute)
+        self.stats.add(late, compute, self.send_time)
         st = self.st
         n1 = theta_norm(st, 0)
         n2 = theta_norm(st, 1)

@@ -49,6 +49,7 @@ class BusNode:
     _rx_error_since: float | None = None
     rx_errors = 0
     _own_ids: frozenset[int] = frozenset()
+    send_time = 0.0
 
     def __init__(self, bus: can.BusABC, recorder: RunRecorder, rx_names: list[str],
                  heartbeat_name: str, emcy_name: str, mode: str, heartbeat_period: float,
@@ -70,6 +71,7 @@ class BusNode:
         self.fault_why: str | None = None  # the reason's explanation, for the console
         self.sent: Counter[str] = Counter()
         self.send_errors = 0
+        self.send_time = 0.0  # s inside bus.send since the cycle reset it (CycleStats.sending)
         self.stats = CycleStats()
         self._hb_name = heartbeat_name
         self._emcy_name = emcy_name
@@ -135,9 +137,11 @@ class BusNode:
         msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=self.fd,
                           bitrate_switch=self.fd, timestamp=time.time(), channel=self.rec.channel,
                           is_rx=False)
+        t_send = time.perf_counter()
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
+            self.send_time += time.perf_counter() - t_send
             if not (_queue_full(exc) and self._send_retry(msg)):
                 self.send_errors += 1
                 if _queue_full(exc):
@@ -146,6 +150,8 @@ class BusNode:
                     self.rec.event("bus_error", direction="tx", frame=name, error=str(exc),
                                    queue_full=_queue_full(exc))
                 return False
+        else:
+            self.send_time += time.perf_counter() - t_send
         self.sent[name] += 1
         self.rec.frame(msg)
         return True

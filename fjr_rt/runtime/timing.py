@@ -48,6 +48,7 @@ class CycleStats:
     capacity: int = 1 << 20
     lateness: np.ndarray = field(init=False)
     compute: np.ndarray = field(init=False)
+    sending: np.ndarray = field(init=False)  # of compute: the time inside bus.send calls
     # newest round trips only: a list grew by one float per cycle (~2 MB/min at 1 kHz, soak)
     rtt: deque[float] = field(default_factory=lambda: deque(maxlen=RTT_SAMPLES))
     n: int = 0
@@ -58,11 +59,16 @@ class CycleStats:
     def __post_init__(self) -> None:
         self.lateness = np.zeros(self.capacity)
         self.compute = np.zeros(self.capacity)
+        self.sending = np.zeros(self.capacity)
 
-    def add(self, lateness: float, compute: float) -> None:
+    def add(self, lateness: float, compute: float, sending: float = 0.0) -> None:
+        """One cycle: how late it woke, how long its work took (s), and how much of that
+        work was spent inside the interface's send calls (the kernel and python-can's
+        packing: the transport's share, which the node's own code cannot shorten)."""
         i = self.n % self.capacity
         self.lateness[i] = lateness
         self.compute[i] = compute
+        self.sending[i] = sending
         self.n += 1
 
     def summary(self) -> dict:
@@ -81,6 +87,9 @@ class CycleStats:
             # lock-step cycles have no deadline: no period error to report
             "period_error": q(self.lateness) if self.paced else None,
             "compute": q(self.compute),
+            # of compute: inside bus.send (transport), and the rest (the node's own work)
+            "compute_sending": q(self.sending),
+            "compute_own": q(self.compute - self.sending),
             "overruns": self.overruns,
             "skipped_periods": self.skipped,
             "round_trip": ({"median_us": float(np.median(rtt)), "p99_us": float(np.percentile(rtt, 99)),
