@@ -13,7 +13,8 @@ import pytest
 
 from fjr_rt.config import Config, ControllerConfig, Gains
 from fjr_rt.controller import (
-    D_E, D_SMALL_DE, D_SMALL_E, D_THETA_MD, D_XI, S_INTEGRAL, S_SAT_DIR, S_THETA, controller_step, initial_state,
+    D_E, D_SMALL_DE, D_SMALL_E, D_THETA_MD, D_XI, N_DIAG, S_INTEGRAL, S_SAT_DIR, S_THETA, controller_step,
+    controller_step_lanes, initial_state,
     lowpass_coefficient, theta_norm,
 )
 from fjr_rt.fuzzy import N_RULES
@@ -268,3 +269,42 @@ def test_trajectory(amplitude, half_period):
     for t, want in ((0.0, 0.0), (T / 3, amplitude / 2), (T / 2, amplitude), (T, 2 * amplitude),
                     (0.1, amplitude * (1 - math.cos(math.pi * 0.1 / T)))):
         assert trajectory(t, amplitude, T) == pytest.approx(want, rel=1e-12, abs=1e-15), t
+
+
+def _layouts(lanes: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """theta_d (2, lanes) layouts: every lane on one reference, except one joint of one lane
+    (the second or the last lane), and every lane its own."""
+    c = 0.37
+    out = [np.full((2, lanes), c)]
+    for j in range(2):
+        for lane in (1, lanes - 1):
+            t = np.full((2, lanes), c)
+            t[j, lane] += 0.25
+            out.append(t)
+    out.append(rng.uniform(-1.0, 1.0, (2, lanes)))
+    return out
+
+
+@pytest.mark.parametrize("kind", LAWS)
+def test_lanes_with_their_own_references_compute_what_one_lane_does(kind):
+    """controller_step_lanes over 6 lanes = controller_step per lane, bit for bit, when the lanes
+    share the reference and when one lane's reference differs in one joint (afc_ff shares the
+    gravity feed-forward's cosines only when every lane has the same reference)."""
+    c = _config(kind, gravity_feedforward=True) if kind == "afc_ff" else _config(kind)
+    cp1 = pack_controller(dataclasses.replace(Config(), controller=c))
+    code, lanes, rng = kind_code(kind), 6, np.random.default_rng(8)
+    for theta_d in _layouts(lanes, rng):
+        inputs = rng.normal(scale=0.3, size=(2, 3, 2, lanes))  # steps, (theta, theta_m, ia), joint, lane
+        st = np.repeat(initial_state()[:, :, None], lanes, axis=2)
+        cp = np.repeat(cp1[:, None], lanes, axis=1)
+        u, diag = np.zeros((2, lanes)), np.zeros((2, N_DIAG, lanes))
+        singles = [initial_state() for _ in range(lanes)]
+        for step in range(2):  # the second step runs the started branches
+            th, thm, ia = (np.ascontiguousarray(inputs[step, i]) for i in range(3))
+            controller_step_lanes(code, st, th, thm, ia, np.ascontiguousarray(theta_d), cp, u, diag, lanes)
+            for lane in range(lanes):
+                u1, singles[lane], d1 = controller_step(code, singles[lane], th[:, lane].copy(), thm[:, lane].copy(),
+                                                        ia[:, lane].copy(), theta_d[:, lane].copy(), cp1)
+                assert np.array_equal(u[:, lane], u1), (kind, theta_d, lane, step)
+                assert np.array_equal(diag[:, :, lane], d1), (kind, lane, step)
+                assert np.array_equal(st[:, :, lane], singles[lane]), (kind, lane, step)

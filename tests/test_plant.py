@@ -193,6 +193,33 @@ def test_kernel_voltage_saturation_and_pulse():
     np.testing.assert_array_equal(out, [1.0, -1.0])
 
 
+def test_kernel_voltage_lanes_with_their_own_pulse_equal_one_lane():
+    """The drive of a block of lanes: one pulse for all when the lanes share it, one per lane
+    when any of its four parameters differs in any lane (here in the second or the last lane),
+    each lane equal to motor_voltage on its own parameters, bit for bit."""
+    from plant_emulator.dynamics import _motor_voltage_lanes
+    from plant_emulator.params import P_PULSE_AMP, P_PULSE_DELAY, P_PULSE_PERIOD, P_PULSE_WIDTH
+
+    base = pack_plant(load_config(case=3).plant)  # a pulse: 0.7 s delay, 1 s period
+    lanes = 5
+    u = np.ascontiguousarray(np.linspace(-60.0, 60.0, 2 * lanes).reshape(2, lanes))
+    layouts = [{}]
+    for index, delta in ((P_PULSE_AMP, 2.0), (P_PULSE_DELAY, 0.25), (P_PULSE_PERIOD, 0.5), (P_PULSE_WIDTH, -0.3)):
+        layouts += [{(index, 1): delta}, {(index, lanes - 1): delta}]
+    for layout in layouts:
+        p = np.repeat(base[:, None], lanes, axis=1)
+        for (index, lane), delta in layout.items():
+            p[index, lane] += delta
+        p = np.ascontiguousarray(p)
+        for t in (0.5, 0.8, 1.0, 1.2, 1.45, 1.6, 2.05):
+            out = np.empty((2, lanes))
+            _motor_voltage_lanes(t, u, p, out, lanes)
+            for lane in range(lanes):
+                want = np.empty(2)
+                motor_voltage(t, u[:, lane].copy(), p[:, lane].copy(), want)
+                assert np.array_equal(out[:, lane], want), (layout, t, lane)
+
+
 @pytest.mark.parametrize("amplitude", [1.0, -2.5])
 def test_kernel_voltage_pulse_edges(amplitude):
     """High on [delay + k period, delay + k period + width period): at the rising edge, not at

@@ -94,6 +94,20 @@ _SPLIT = ("any split k = k1 + k2 with 2^k1, 2^k2 and y 2^k1 normal gives the sam
           "and the second product is the one correctly rounded y 2^k; for k in [-1075, 1024] the mutated "
           "split stays in [-539, 513] (and the rounding never meets a tie: k / 2 -+ 0.25 or 1.25 ends "
           "in .25 or .75)")
+_SAME_REF = "same = same & (theta_d[0, lane] == theta_d[0, 0]) & (theta_d[1, lane] == theta_d[1, 0])"
+_PER_LANE = ("afc_ff's gravity deflection then always takes the per-lane path, which computes the same "
+             "cosines of the same reference bit for bit (the shared path is only a shortcut)")
+_SAME_ONLY = ("the mutated test is true only when every lane has the same reference: the shared path is still "
+              "taken only when it is right, and otherwise the per-lane path, which computes the same cosines "
+              "bit for bit")
+_SELF = " (lane 0 compares with itself: False)"
+#: the drive's same-pulse test, one physical line per parameter (continued lines)
+_SAME_PULSE = ("same = same & (p[P_PULSE_AMP, lane] == p[P_PULSE_AMP, 0]) \\",
+               "& (p[P_PULSE_DELAY, lane] == p[P_PULSE_DELAY, 0]) \\",
+               "& (p[P_PULSE_PERIOD, lane] == p[P_PULSE_PERIOD, 0]) \\",
+               "& (p[P_PULSE_WIDTH, lane] == p[P_PULSE_WIDTH, 0])")
+_PULSE_PER_LANE = ("the drive then always computes one pulse per lane, the same numbers as the shared pulse "
+                   "bit for bit (the shared path is only a shortcut)")
 EQUIVALENT: dict[tuple[str, ...], str] = {
     ("fjr_rt/controller.py", "u = umax if u > umax else u", "> -> >="): "at u == umax both branches give umax",
     ("fjr_rt/controller.py", "return -umax if u < -umax else u", "< -> <="): "at u == -umax both branches give -umax",
@@ -103,6 +117,19 @@ EQUIVALENT: dict[tuple[str, ...], str] = {
         _TIE + " (u = u_prev + du_max)",
     ("fjr_rt/controller.py", "u_limited = hi if u_fuzzy > hi else (lo if u_fuzzy < lo else u_fuzzy)", "< -> <="):
         _TIE + " (u = u_prev - du_max)",
+    ("fjr_rt/controller.py", "diag[j, D_XI + 0, lane] = xi[0]", "+ -> -"): "D_XI - 0 is D_XI + 0: the same slot",
+    ("fjr_rt/controller.py", "same = True", "True -> False"): _PER_LANE,
+    ("fjr_rt/controller.py", _SAME_REF, "== -> !=", 23): _PER_LANE + " (lane 0 compares with itself: False)",
+    ("fjr_rt/controller.py", _SAME_REF, "== -> !=", 61): _PER_LANE + " (lane 0 compares with itself: False)",
+    ("fjr_rt/controller.py", _SAME_REF, "0 -> 1", 51): _SAME_ONLY + " (theta_d[0, lane] == theta_d[1, 0] for all lanes, "
+        "with theta_d[1, lane] == theta_d[1, 0]: every entry equal)",
+    ("fjr_rt/controller.py", _SAME_REF, "1 -> 0", 89): _SAME_ONLY + " (theta_d[1, lane] == theta_d[0, 0] for all lanes, "
+        "with theta_d[0, lane] == theta_d[0, 0]: every entry equal)",
+    ("plant_emulator/dynamics.py", "same = True", "True -> False"): _PULSE_PER_LANE,
+    ("plant_emulator/dynamics.py", _SAME_PULSE[0], "== -> !=", 23): _PULSE_PER_LANE + _SELF,
+    ("plant_emulator/dynamics.py", _SAME_PULSE[1], "== -> !="): _PULSE_PER_LANE + _SELF,
+    ("plant_emulator/dynamics.py", _SAME_PULSE[2], "== -> !="): _PULSE_PER_LANE + _SELF,
+    ("plant_emulator/dynamics.py", _SAME_PULSE[3], "== -> !="): _PULSE_PER_LANE + _SELF,
     ("fjr_rt/fuzzy.py", "return 1.0 if x <= -1.0 else r", "<= -> <"): _KNOT + " (1 - 2 (x + 1)^2 = 1 at x = -1)",
     ("fjr_rt/fuzzy.py", "r = 1.0 - 2.0 * (x + 1.0) ** 2 if x <= -0.5 else r", "<= -> <"): _KNOT + " (0.5 either way at x = -0.5)",
     ("fjr_rt/fuzzy.py", "r = 2.0 * x * x if x <= 0.0 else 0.0", "<= -> <"): _KNOT + " (2 x^2 = 0 at x = +-0)",
