@@ -63,6 +63,7 @@ class ControllerNode(BusNode):
         super().__init__(bus, recorder, [FB_ENC1, FB_ENC2, FB_DRIVE, HEARTBEAT_EMULATOR, EMCY_EMULATOR],
                          HEARTBEAT_CONTROLLER, EMCY_CONTROLLER, mode, opts.heartbeat_period,
                          opts.max_delta_counter, **bus_guard_options(cfg, opts, mode))
+        self.signal_order(CMD, ("u1", "u2", "enable1", "enable2", "cmd_seq"))  # _send_command's order
         self.cfg = cfg
         self.opts = opts
         self.ts = cfg.controller.ts
@@ -259,8 +260,11 @@ class ControllerNode(BusNode):
         if self.reenable_pending:
             self.reenable_pending = False
         self._cmd_sent_at[seq] = now()
-        self.send(CMD, u1=float(self.u_bus[0]) if enable else 0.0, u2=float(self.u_bus[1]) if enable else 0.0,
-                  enable1=enable, enable2=enable, cmd_seq=seq)
+        if enable:
+            u1, u2 = self.u_bus.tolist()
+            self.send_values(CMD, u1, u2, 1, 1, seq)
+        else:
+            self.send_values(CMD, 0.0, 0.0, 0, 0, seq)
 
     def safe_stop_commands(self, repeats: int = 3) -> None:
         """Zero voltage with the drives disabled, sent a few times (lossy bus)."""

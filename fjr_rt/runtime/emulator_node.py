@@ -55,6 +55,11 @@ class EmulatorNode(BusNode):
         super().__init__(bus, recorder, [CMD, SYNC, HEARTBEAT_CONTROLLER, EMCY_CONTROLLER],
                          HEARTBEAT_EMULATOR, EMCY_EMULATOR, mode, opts.heartbeat_period,
                          opts.max_delta_counter, **bus_guard_options(cfg, opts, mode))
+        # publish() sends the feedback by position (send_values): in this signal order
+        self.signal_order(FB_ENC1, ("theta1", "theta_m1"))
+        self.signal_order(FB_ENC2, ("theta2", "theta_m2"))
+        self.signal_order(FB_DRIVE, ("ia1", "ia2", "enabled1", "saturating1", "fault1", "enabled2",
+                                     "saturating2", "fault2", "cmd_seq_echo"))
         self.cfg = cfg
         self.opts = opts
         self.ts = cfg.controller.ts
@@ -228,14 +233,18 @@ class EmulatorNode(BusNode):
 
     def publish(self) -> None:
         measure(self.x, self.q, self.quant, self._theta, self._theta_m, self._ia)
-        self.send(FB_ENC1, theta1=float(self._theta[0]), theta_m1=float(self._theta_m[0]))
-        self.send(FB_ENC2, theta2=float(self._theta[1]), theta_m2=float(self._theta_m[1]))
-        on = int(self.enabled and not self.latched)
-        sat = [int(abs(self.cmd_u[j]) >= self.u_max) if on else 0 for j in range(2)]
-        self.send(FB_DRIVE, ia1=float(self._ia[0]), ia2=float(self._ia[1]),
-                  enabled1=on, saturating1=sat[0], fault1=int(self.latched),
-                  enabled2=on, saturating2=sat[1], fault2=int(self.latched),
-                  cmd_seq_echo=self.applied_seq if on else NO_SEQ)
+        theta1, theta2 = self._theta.tolist()
+        theta_m1, theta_m2 = self._theta_m.tolist()
+        ia1, ia2 = self._ia.tolist()
+        self.send_values(FB_ENC1, theta1, theta_m1)
+        self.send_values(FB_ENC2, theta2, theta_m2)
+        fault = int(self.latched)
+        if self.enabled and not fault:
+            u1, u2 = self.cmd_u.tolist()
+            self.send_values(FB_DRIVE, ia1, ia2, 1, int(abs(u1) >= self.u_max), 0, 1, int(abs(u2) >= self.u_max), 0,
+                             self.applied_seq)
+        else:
+            self.send_values(FB_DRIVE, ia1, ia2, 0, 0, fault, 0, 0, fault, NO_SEQ)
 
     def record(self, step: int, t: float) -> None:
         x = self.x

@@ -128,9 +128,14 @@ class BusNode:
 
     # -- sending -------------------------------------------------------------------
     def send(self, name: str, **values: Any) -> bool:
-        """Encode and send one frame; a bus error is counted and reported, never raised."""
-        order = self._order[name]
-        data = self._encoders[name](*(values.get(s, 0) for s in order))
+        """Encode and send one frame (signals by name, 0 for those not given); a bus error
+        is counted and reported, never raised."""
+        return self.send_values(name, *(values.get(s, 0) for s in self._order[name]))
+
+    def send_values(self, name: str, *values: Any) -> bool:
+        """:meth:`send` with every signal's value in the DBC's order (:meth:`signal_order`):
+        the cycles' frames, without building and reading a keyword dictionary."""
+        data = self._encoders[name](*values)
         fid = self._fids[name]
         if self.auth is not None:
             data = self.auth.seal(fid, data)
@@ -155,6 +160,14 @@ class BusNode:
         self.sent[name] += 1
         self.rec.frame(msg)
         return True
+
+    def signal_order(self, name: str, expected: tuple[str, ...]) -> None:
+        """Check that frame ``name``'s signals are ``expected``, in that order, for a caller of
+        :meth:`send_values` (the DBC is the source of truth: a changed DBC fails at start-up,
+        not silently on the bus)."""
+        if tuple(self._order[name]) != expected:
+            raise RuntimeError(f"DBC frame {name}: signals {tuple(self._order[name])}, "
+                               f"the node sends {expected}")
 
     def _send_retry(self, msg: can.Message) -> bool:
         """A full transmit queue (SocketCAN ENOBUFS): retry for up to ``tx_retry`` s."""
