@@ -325,10 +325,10 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quants, amp, half_
             finite = (u[0, lane] - u[0, lane] == 0.0) & (u[1, lane] - u[1, lane] == 0.0) \
                 & (diag[0, D_THETA_MD, lane] - diag[0, D_THETA_MD, lane] == 0.0) \
                 & (diag[1, D_THETA_MD, lane] - diag[1, D_THETA_MD, lane] == 0.0)
-            dies = alive[lane] and not finite
+            dies = alive[lane] & (not finite)
             n_run[lane] = k + 1 if dies else n_run[lane]
             died += dies
-            alive[lane] = alive[lane] and finite
+            alive[lane] = alive[lane] & finite
         n_alive -= died
         if k == steps or n_alive == 0:
             break
@@ -348,17 +348,19 @@ def closed_loop_block(x0s, ps, cps, kind, steps, substeps, q, quants, amp, half_
             s_sat[lane] = s_sat[lane] + sat if live else s_sat[lane]
         rk4_lanes(x, u_bus, t, ts, substeps, p, work, lanes)
         died = 0
-        for lane in range(lanes):
+        for lane in range(lanes):  # no inner loop and no branch: vectorizes
             ok = inside_envelope_lane(x, p, lane)
-            dies = alive[lane] and not ok
+            dies = alive[lane] & (not ok)
             n_run[lane] = k + 1 if dies else n_run[lane]
             died += dies
-            alive[lane] = alive[lane] and ok
-            for i in range(N_STATES):
-                x[i, lane] = x[i, lane] if alive[lane] else x0[i, lane]
+            alive[lane] = alive[lane] & ok
         n_alive -= died
         if n_alive == 0:
             break
+        if n_alive < lanes:  # a diverged lane restarts from x0 each period (harmless numbers)
+            for i in range(N_STATES):
+                for lane in range(lanes):
+                    x[i, lane] = x[i, lane] if alive[lane] else x0[i, lane]
     total = steps * ts
     for lane in range(rows):
         row = start + lane
