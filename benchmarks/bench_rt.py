@@ -162,12 +162,12 @@ def main(argv=None) -> int:
     # where compute goes: inside the interface's send calls (kernel + python-can packing, per
     # cycle) and the rest, the node's own work
     for role, summ in (("controller", csum), ("emulator", esum)):
-        snd, own, cyc = _find(summ, "compute_sending"), _find(summ, "compute_own"), _find(summ, "timing")
-        frames = summ.get("frames_sent_total") or _find_value(summ, "frames_sent_total")
-        if snd and own:
-            per = f", {frames / cyc['cycles']:.2f} frames sent per cycle" if frames and cyc and cyc.get("cycles") else ""
+        t = summ["timing"]
+        snd, own = t["compute_sending"], t["compute_own"]
+        if t["cycles"]:
             print(f"  {role:<10} of compute: in bus.send p50 {snd['median_us']:7.1f}  p99 {snd['p99_us']:7.1f} us; "
-                  f"own work p50 {own['median_us']:7.1f}  p99 {own['p99_us']:7.1f} us{per}")
+                  f"own work p50 {own['median_us']:7.1f}  p99 {own['p99_us']:7.1f} us, "
+                  f"{summ['frames_sent_total'] / t['cycles']:.2f} frames sent per cycle")
     if not args.no_cyclictest:
         ct = cyclictest(args.duration)
         if ct is None:
@@ -180,18 +180,6 @@ def main(argv=None) -> int:
     if args.pieces:
         cycle_pieces()
     return 0
-
-
-def _find_value(d, key):
-    """The first non-dict value under ``key`` anywhere in a nested summary."""
-    if isinstance(d, dict):
-        if key in d and not isinstance(d[key], dict):
-            return d[key]
-        for v in d.values():
-            r = _find_value(v, key)
-            if r is not None:
-                return r
-    return None
 
 
 def _find(d, key):

@@ -223,8 +223,7 @@ class ControllerNode(BusNode):
     # -- control -------------------------------------------------------------------
     def control(self, k: int, late: float, fb_age: float) -> None:
         """Cycle k: controller step on the newest feedback, command on the bus, trace row."""
-        t0 = now()
-        self.send_time = 0.0
+        t0 = self.cycle_begin()
         t = k * self.ts
         self.theta_d[0] = trajectory(t, self.amp[0], self.half_period)
         self.theta_d[1] = trajectory(t, self.amp[1], self.half_period)
@@ -238,8 +237,7 @@ class ControllerNode(BusNode):
         command_on_bus(self.u, self.q, self.quant, self.u_bus)
         if k < self.steps:
             self._send_command(k)
-        compute = now() - t0
-        self.stats.add(late, compute, self.send_time)
+        compute = self.cycle_end(late, t0)
         st = self.st
         n1 = theta_norm(st, 0)
         n2 = theta_norm(st, 1)

@@ -254,8 +254,7 @@ class EmulatorNode(BusNode):
 
     # -- lock-step -----------------------------------------------------------------
     def lockstep_step(self, cycle: int) -> None:
-        t0 = now()
-        self.send_time = 0.0
+        t0 = self.cycle_begin()
         if cycle == 0:
             self.applied_seq = NO_SEQ
             self.record(0, self.t_sim)
@@ -277,7 +276,7 @@ class EmulatorNode(BusNode):
         self.record(cycle, self.t_sim)
         if ok:
             self.publish()
-        self.stats.add(0.0, now() - t0, self.send_time)
+        self.cycle_end(0.0, t0)
 
     def _run_lockstep(self) -> None:
         self.stats.paced = False
@@ -332,13 +331,12 @@ class EmulatorNode(BusNode):
             if end is not None and t_wake > end:
                 break
             late = t_wake - grid.deadline
-            t0 = now()
-            self.send_time = 0.0
+            t0 = self.cycle_begin()
             step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True)
             if step % per_period == 0:
                 self.check_session(t_wake)
             self.heartbeat(t_wake)
-            self.stats.add(late, now() - t0, self.send_time)
+            self.cycle_end(late, t0)
             self.rec.maybe_flush()
             skipped = grid.advance(now())
             if skipped:  # keep simulated time = wall time: integrate the missed steps too

@@ -49,7 +49,7 @@ class BusNode:
     _rx_error_since: float | None = None
     rx_errors = 0
     _own_ids: frozenset[int] = frozenset()
-    send_time = 0.0
+    send_time = 0.0  # s inside bus.send since cycle_begin() (CycleStats.sending)
 
     def __init__(self, bus: can.BusABC, recorder: RunRecorder, rx_names: list[str],
                  heartbeat_name: str, emcy_name: str, mode: str, heartbeat_period: float,
@@ -71,7 +71,6 @@ class BusNode:
         self.fault_why: str | None = None  # the reason's explanation, for the console
         self.sent: Counter[str] = Counter()
         self.send_errors = 0
-        self.send_time = 0.0  # s inside bus.send since the cycle reset it (CycleStats.sending)
         self.stats = CycleStats()
         self._hb_name = heartbeat_name
         self._emcy_name = emcy_name
@@ -143,23 +142,35 @@ class BusNode:
                           bitrate_switch=self.fd, timestamp=time.time(), channel=self.rec.channel,
                           is_rx=False)
         t_send = time.perf_counter()
+        error: BaseException | None = None
         try:
             self.bus.send(msg)
         except (can.CanError, OSError, ValueError) as exc:
-            self.send_time += time.perf_counter() - t_send
-            if not (_queue_full(exc) and self._send_retry(msg)):
-                self.send_errors += 1
-                if _queue_full(exc):
-                    self.tx_queue_full += 1
-                if self.send_errors == 1 or (_queue_full(exc) and self.tx_queue_full == 1):
-                    self.rec.event("bus_error", direction="tx", frame=name, error=str(exc),
-                                   queue_full=_queue_full(exc))
-                return False
-        else:
-            self.send_time += time.perf_counter() - t_send
+            error = exc
+        self.send_time += time.perf_counter() - t_send
+        if error is not None and not (_queue_full(error) and self._send_retry(msg)):
+            self.send_errors += 1
+            if _queue_full(error):
+                self.tx_queue_full += 1
+            if self.send_errors == 1 or (_queue_full(error) and self.tx_queue_full == 1):
+                self.rec.event("bus_error", direction="tx", frame=name, error=str(error),
+                               queue_full=_queue_full(error))
+            return False
         self.sent[name] += 1
         self.rec.frame(msg)
         return True
+
+    def cycle_begin(self) -> float:
+        """Start timing one cycle's work: returns its start (monotonic s)."""
+        self.send_time = 0.0
+        return time.monotonic()
+
+    def cycle_end(self, late: float, t0: float) -> float:
+        """Record the cycle begun at ``t0`` (its lateness, compute and, of that, the time
+        inside bus.send); returns its compute time, s."""
+        compute = time.monotonic() - t0
+        self.stats.add(late, compute, self.send_time)
+        return compute
 
     def signal_order(self, name: str, expected: tuple[str, ...]) -> None:
         """Check that frame ``name``'s signals are ``expected``, in that order, for a caller of
