@@ -3,13 +3,17 @@ configured bus (udp_multicast on loopback by default), and, when ``cyclictest`` 
 rt-tests) is installed, a cyclictest of the same length in the same run: the host's floor.
 
     .venv/bin/python benchmarks/bench_rt.py [--duration 20] [--case 1] [--config bus.yaml]
-                                            [--no-cyclictest] [--keep DIR]
+                                            [--idle-poll] [--no-cyclictest] [--keep DIR]
 
 Prints the controller's period error p50 / p99 / p99.9 (from its trace.csv, one sample per
 cycle) beside cyclictest's (from its latency histogram, 1 kHz like the controller), their
 ratio (target p99 ratio <= 2), and compute per cycle p50 / p99 / p99.9 of the controller
 (trace.csv) and median / p99 of the emulator (summary.json). The figures are reported,
 never asserted; the load average is printed with them (the machine may be shared).
+
+``--idle-poll`` runs the pair with ``configs/bus/idle_poll.yaml`` (no CPU halts between
+cycles: fjr_rt.runtime.idle) and the floor twice: cyclictest under the same idle pollers, the
+ratio's reference, and cyclictest on CPUs that may halt, for comparison.
 """
 from __future__ import annotations
 
@@ -23,6 +27,9 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+
+
+IDLE_POLL_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "bus" / "idle_poll.yaml"
 
 
 def load() -> str:
@@ -123,6 +130,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--case", type=int, default=1)
     ap.add_argument("--config", help="YAML overlay for both processes (e.g. a vcan0 bus)")
+    ap.add_argument("--idle-poll", action="store_true",
+                    help="keep the CPUs from halting (configs/bus/idle_poll.yaml), for the pair and the floor")
     ap.add_argument("--no-cyclictest", action="store_true")
     ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
     ap.add_argument("--pieces", action="store_true",
@@ -138,6 +147,8 @@ def main(argv=None) -> int:
                str(args.duration), "--out", str(out)]
         if args.config:
             cmd += ["--config", args.config]
+        if args.idle_poll:
+            cmd += ["--config", str(IDLE_POLL_CONFIG)]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 10 + 300)
         if proc.returncode != 0:
             print(f"fjr-hil failed ({proc.returncode}): {proc.stderr.strip()[-400:]}")
@@ -169,14 +180,23 @@ def main(argv=None) -> int:
                   f"own work p50 {own['median_us']:7.1f}  p99 {own['p99_us']:7.1f} us, "
                   f"{summ['frames_sent_total'] / t['cycles']:.2f} frames sent per cycle")
     if not args.no_cyclictest:
-        ct = cyclictest(args.duration)
-        if ct is None:
-            print("cyclictest: not installed (apt-get install rt-tests) or failed: no floor")
-        else:
-            print(f"cyclictest 1 kHz         p50 {ct[0]:8.1f}  p99 {ct[1]:8.1f}  p99.9 {ct[2]:8.1f}  "
+        floors = [("", False)] if not args.idle_poll else [(" (idle pollers)", True), (" (CPUs may halt)", False)]
+        for i, (label, poll) in enumerate(floors):
+            if poll:
+                from fjr_rt.runtime.idle import IdlePollers
+
+                with IdlePollers(os.sched_getaffinity(0)):
+                    ct = cyclictest(args.duration)
+            else:
+                ct = cyclictest(args.duration)
+            if ct is None:
+                print("cyclictest: not installed (apt-get install rt-tests) or failed: no floor")
+                break
+            print(f"cyclictest 1 kHz{label:<16} p50 {ct[0]:6.1f}  p99 {ct[1]:8.1f}  p99.9 {ct[2]:8.1f}  "
                   f"max {ct[3]:8.1f} us  (load average {load()})")
-            print(f"ratio controller / cyclictest: p50 {l50 / max(ct[0], 1):.2f}  p99 "
-                  f"{l99 / max(ct[1], 1):.2f} (target <= 2)  p99.9 {l999 / max(ct[2], 1):.2f}")
+            if i == 0:  # the floor of the pair's own conditions
+                print(f"ratio controller / cyclictest{label}: p50 {l50 / max(ct[0], 1):.2f}  p99 "
+                      f"{l99 / max(ct[1], 1):.2f} (target <= 2)  p99.9 {l999 / max(ct[2], 1):.2f}")
     if args.pieces:
         cycle_pieces()
     return 0

@@ -88,4 +88,5 @@ bus:                       # fjr-controller and fjr-emulator (fjr_rt/runtime/opt
   on_foreign_sender: log   # a frame with one of this process's own IDs that it did not send: log | fault
   rt_priority: 50          # SCHED_FIFO priority in real-time mode; range [1, 99]
   lock_memory: true        # mlockall in real-time mode
+  idle_poll: false         # real-time mode: keep every CPU the node may use from halting (a SCHED_IDLE busy loop each; 100 % CPU)
   auth_key_file: ""        # shared key file (mode 0600, not group/other-readable): authenticate every frame (CAN FD); "" = off

@@ -48,6 +48,39 @@ _EXT_KEY = b"\xaeis_extended_id"
 _ID_AT = len(_TS_PREFIX) + 8 + len(_ID_KEY)  # 35
 _U16 = struct.Struct(">H").unpack_from
 _U32 = struct.Struct(">I").unpack_from
+_F64 = struct.Struct(">d").pack
+# a template's placeholders (udp_datagram_template): a timestamp and a data pattern that
+# occur nowhere else in a datagram
+_TS_MARK = 1234567.890625
+_DATA_MARK = bytes(range(0xA1, 0xA1 + 64))
+
+
+def udp_datagram_template(fid: int, length: int, fd: bool, channel: str) -> tuple[bytes, bytes, bytes]:
+    """(head, mid, tail): python-can's udp_multicast datagram of a standard-ID data frame
+    ``fid`` with ``length`` bytes is ``head + float64(timestamp) + mid + data + tail``.
+
+    Cut out of what python-can's own ``pack_message`` (msgpack) makes of a message with
+    marked timestamp and data, and checked against it on a second message, so that a changed
+    python-can fails here (ValueError) instead of sending other datagrams than its own."""
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    def message(ts: float, data: bytes) -> can.Message:
+        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
+                           bitrate_switch=fd, timestamp=ts, channel=channel, is_rx=False)
+
+    mark = _DATA_MARK[:length]
+    blob = pack_message(message(_TS_MARK, mark))
+    ts = b"\xcb" + _F64(_TS_MARK)
+    if length < 1 or len(mark) != length or blob.count(ts) != 1 or blob.count(mark) != 1:
+        raise ValueError(f"no udp_multicast template for frame {fid:#x} ({length} bytes)")
+    i, j = blob.index(ts) + 1, blob.index(mark)
+    if j < i + 8:
+        raise ValueError(f"no udp_multicast template for frame {fid:#x}: data before timestamp")
+    head, mid, tail = blob[:i], blob[i + 8:j], blob[j + length:]
+    probe_ts, probe = 1797.5, bytes((k * 37 + 11) & 0xFF for k in range(length))
+    if head + _F64(probe_ts) + mid + probe + tail != pack_message(message(probe_ts, probe)):
+        raise ValueError(f"no udp_multicast template for frame {fid:#x}: python-can's datagram differs")
+    return head, mid, tail
 
 
 def peek_udp_id(data: bytes) -> tuple[int, bool] | None:
@@ -100,6 +133,7 @@ class GuardedBus(BusWrapper):
         self.own_echoes = 0
         self._sent: dict[tuple[int, bytes], int] = {}
         self._sent_order: deque[tuple[int, bytes]] = deque()
+        self._templates: dict[tuple[int, int, bool, str], tuple[bytes, bytes, bytes]] = {}
         super().__init__(channel=self.channel_info, **kwargs)
         self.kernel_filter = False
         if not self.udp and self.accept:
@@ -147,6 +181,29 @@ class GuardedBus(BusWrapper):
             key = (msg.arbitration_id, bytes(msg.data))
             self._sent[key] = self._sent.get(key, 0) + 1
             self._sent_order.append(key)
+            if len(self._sent_order) > RECENT_SENT:
+                self._forget(self._sent_order.popleft())
+
+    def send_data(self, fid: int, data: bytes, timestamp: float, fd: bool, channel: str) -> None:
+        """Send one standard-ID data frame as :meth:`send` would send its ``can.Message``
+        (bitrate switch with FD), without building the message: on udp_multicast the
+        datagram is python-can's, from a template (:func:`udp_datagram_template`), so the
+        cycle pays neither the message nor msgpack."""
+        if self._mc is None:
+            self.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
+                                  bitrate_switch=fd, timestamp=timestamp, channel=channel, is_rx=False))
+            return
+        if fd and not self._fd:  # python-can's own check (UdpMulticastBus.send)
+            raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
+        key = (fid, len(data), fd, channel)
+        t = self._templates.get(key)
+        if t is None:
+            t = self._templates[key] = udp_datagram_template(fid, len(data), fd, channel)
+        self._mc.send(b"".join((t[0], _F64(timestamp), t[1], data, t[2])))
+        if self.echoes_own_frames:
+            sent = (fid, data)
+            self._sent[sent] = self._sent.get(sent, 0) + 1
+            self._sent_order.append(sent)
             if len(self._sent_order) > RECENT_SENT:
                 self._forget(self._sent_order.popleft())
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import errno
 import secrets
+import select
 import signal
 import sys
 import time
@@ -49,6 +50,7 @@ class BusNode:
     _rx_error_since: float | None = None
     rx_errors = 0
     _own_ids: frozenset[int] = frozenset()
+    _wait_fd = -1  # the socket pump() waits on, or -1: wait in poll()
     send_time = 0.0  # s inside bus.send since cycle_begin() (CycleStats.sending)
 
     def __init__(self, bus: can.BusABC, recorder: RunRecorder, rx_names: list[str],
@@ -93,6 +95,12 @@ class BusNode:
         guard.on_reject = self._on_reject
         self.bus = bus
         self.guard = guard
+        # pump() waits on the interface's socket itself when nothing sits between the node and
+        # the guard (a FaultInjectingBus holds frames back, so it is asked through recv())
+        self._wait_fd = _fileno(bus) if bus is guard else -1
+        # the cycles' frames go to the guard as bytes when nothing sits above it (no message
+        # object, on udp_multicast a datagram template), else as a can.Message through the chain
+        self._send_data = guard.send_data if bus is guard else self._send_message
         self.bus_down_after = bus_down_after  # s of uninterrupted receive errors = bus down
         self._rx_error_since: float | None = None
         self.rx_errors = 0
@@ -138,17 +146,15 @@ class BusNode:
         fid = self._fids[name]
         if self.auth is not None:
             data = self.auth.seal(fid, data)
-        msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=self.fd,
-                          bitrate_switch=self.fd, timestamp=time.time(), channel=self.rec.channel,
-                          is_rx=False)
+        ts = time.time()
         t_send = time.perf_counter()
         error: BaseException | None = None
         try:
-            self.bus.send(msg)
+            self._send_data(fid, data, ts, self.fd, self.rec.channel)
         except (can.CanError, OSError, ValueError) as exc:
             error = exc
         self.send_time += time.perf_counter() - t_send
-        if error is not None and not (_queue_full(error) and self._send_retry(msg)):
+        if error is not None and not (_queue_full(error) and self._send_retry(self._message(fid, data, ts))):
             self.send_errors += 1
             if _queue_full(error):
                 self.tx_queue_full += 1
@@ -157,8 +163,17 @@ class BusNode:
                                queue_full=_queue_full(error))
             return False
         self.sent[name] += 1
-        self.rec.frame(msg)
+        self.rec.frame_data(ts, fid, data, self.fd)
         return True
+
+    def _message(self, fid: int, data: bytes, ts: float) -> can.Message:
+        """The ``can.Message`` :meth:`send_values` sends (built only where one is needed)."""
+        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=self.fd,
+                           bitrate_switch=self.fd, timestamp=ts, channel=self.rec.channel, is_rx=False)
+
+    def _send_message(self, fid: int, data: bytes, ts: float, fd: bool, channel: str) -> None:
+        """Send through the bus chain's ``send`` (a fault-injecting bus sits above the guard)."""
+        self.bus.send(self._message(fid, data, ts))
 
     def cycle_begin(self) -> float:
         """Start timing one cycle's work: returns its start (monotonic s)."""
@@ -389,10 +404,25 @@ class BusNode:
             if self.stop_requested:  # SIGINT/SIGTERM: answered within POLL_MAX, whatever the period
                 return
             remaining = until - time.monotonic()
-            name, values, t = self.poll(min(remaining, POLL_MAX) if remaining > 0 else 0.0)
+            if remaining > 0 and self._wait_fd >= 0:
+                # sleep in the kernel until a datagram or the deadline, without python-can's
+                # layers on the wake-up path (they cost the cycle ~7 us of lateness)
+                try:
+                    ready = select.select((self._wait_fd,), (), (), min(remaining, POLL_MAX))[0]
+                except (OSError, ValueError):  # poll() sees the bus error and reports it
+                    ready = [self._wait_fd]
+                if not ready:
+                    if time.monotonic() >= until:
+                        return  # the queue was empty at the deadline: drained
+                    continue
+                name, values, t = self.poll(0.0)
+            else:
+                name, values, t = self.poll(min(remaining, POLL_MAX) if remaining > 0 else 0.0)
             if name is not None:
                 self.handle(name, values, t)
-            elif remaining <= 0 and self.rx_empty:  # drained (not just an echo or a reject)
+            elif self.rx_empty and (remaining <= 0 or t >= until):
+                # drained (not just an echo or a reject): a wait that ran out at the deadline
+                # found the queue empty, so no second, zero-timeout poll is needed
                 return
 
     # -- signals -------------------------------------------------------------------
@@ -452,6 +482,15 @@ def format_counts(counts: dict) -> str:
 def _fault_stats(bus: can.BusABC) -> dict | None:
     stats = getattr(bus, "fault_stats", None)
     return stats() if callable(stats) else stats
+
+
+def _fileno(bus: can.BusABC) -> int:
+    """The bus's file descriptor to wait on, or -1 (interfaces without one: virtual)."""
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, OSError, AttributeError, ValueError):
+        return -1
+    return fd if isinstance(fd, int) and fd >= 0 else -1
 
 
 def _queue_full(exc: BaseException) -> bool:

@@ -25,6 +25,7 @@ class RuntimeOptions:
     on_foreign_sender: str = "log"  # a frame with one of our IDs we did not send: log | fault
     rt_priority: int = 50  # SCHED_FIFO priority asked for in real-time mode
     lock_memory: bool = True  # mlockall in real-time mode
+    idle_poll: bool = False  # real-time mode: a SCHED_IDLE busy loop per CPU, so that no CPU halts (runtime.idle)
     auth_key_file: str = ""  # shared key (hex or raw, mode 0600): authenticate every frame (CAN FD); "" = off
 
 

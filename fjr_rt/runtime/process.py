@@ -19,6 +19,7 @@ from .controller_node import ControllerNode
 from .emulator_node import TRACE_COLUMNS as EMULATOR_COLUMNS
 from .emulator_node import EmulatorNode
 from .guard import GuardedBus
+from .idle import CpuDmaLatency, IdlePollers, node_cpus
 from .options import runtime_options
 from .recorder import RunRecorder
 from .timing import set_gil_switch_interval, setup_realtime
@@ -159,6 +160,8 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
             bus.shutdown()
         return EXIT_CONFIG
     node = None
+    pollers: IdlePollers | None = None
+    dma_latency: CpuDmaLatency | None = None
     try:
         rec = RunRecorder(out, _columns(role), channel=str(bcfg.get("channel", "can0")))
         rec.event("config", bus=describe(bcfg), case=args.case, mode=args.mode, pid=os.getpid())
@@ -181,7 +184,13 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
                   key_file=opts.auth_key_file or None)  # the file's name, never its content
         node.install_signal_handlers()
         if args.mode == "realtime" and not args.no_rt:
+            # before SCHED_FIFO: a poller inherits the policy until it has taken SCHED_IDLE
+            if opts.idle_poll:
+                pollers = IdlePollers(node_cpus(args.cpu))
+            dma_latency = CpuDmaLatency(0)
             granted = setup_realtime(opts.rt_priority, args.cpu, opts.lock_memory)
+            granted["cpu_dma_latency"] = dma_latency.granted
+            granted["idle_poll"] = pollers.granted if pollers is not None else "off (bus.idle_poll)"
         else:
             import gc
 
@@ -205,6 +214,10 @@ def _run_process(role: str, argv: list[str] | None = None) -> int:
             bus.shutdown()
         except Exception:  # noqa: BLE001
             pass
+        if pollers is not None:
+            pollers.stop()
+        if dma_latency is not None:
+            dma_latency.close()
     if not args.quiet:
         print(node.timing_report(), file=sys.stderr, flush=True)
     if node.fault_reason == "drive_owned":

@@ -109,6 +109,12 @@ class RunRecorder:
         self._pending_frames.append(msg)
         self.frames_written += 1
 
+    def frame_data(self, timestamp: float, fid: int, data: bytes, fd: bool) -> None:
+        """Log one frame this process sent (standard ID; bitrate switch with FD) from its
+        parts: the writer thread builds the message (:meth:`frame` without one on the hot path)."""
+        self._pending_frames.append((timestamp, fid, data, fd))
+        self.frames_written += 1
+
     def row(self, values: Iterable[Any]) -> None:
         """One trace row; floats as their shortest round-trip repr (bit-exact on reading)."""
         self._pending_rows.append(values if isinstance(values, tuple) else tuple(values))
@@ -148,7 +154,12 @@ class RunRecorder:
             if lines:
                 self._trace.write("\n".join(lines) + "\n")
             while frames and time.perf_counter() < end:
-                self._frame_writer.on_message_received(frames.popleft())
+                msg = frames.popleft()
+                if type(msg) is tuple:  # frame_data()
+                    ts, fid, data, fd = msg
+                    msg = can.Message(timestamp=ts, arbitration_id=fid, data=data, is_extended_id=False,
+                                      is_fd=fd, bitrate_switch=fd, channel=self.channel, is_rx=False)
+                self._frame_writer.on_message_received(msg)
                 if not pace():
                     break
             t = time.monotonic()
