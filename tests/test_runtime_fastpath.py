@@ -120,8 +120,11 @@ def test_send_data_reaches_another_bus_and_its_echo_is_dropped():
         got = wait_for(lambda: rx.recv(0.1), 5, "the frame on the other bus")
         assert (got.arbitration_id, bytes(got.data), got.is_fd, got.bitrate_switch) == (fid, data, True, True)
         assert not got.is_extended_id and got.channel == "udp0"
-        # the sender's own copy comes back (udp_multicast) and is matched as its echo
+        # the sender's own copy comes back (udp_multicast) and is matched as its echo; it
+        # counts as read (a node's drain goes on past it), an empty receive does not
+        assert tx.reads == 0
         assert wait_for(lambda: tx.recv(0.1) is None and tx.own_echoes, 5, "the echo") == 1
+        assert tx.reads == 1 and tx.recv(0.0) is None and tx.reads == 1
         classic = GuardedBus(can.Bus(interface="udp_multicast", channel=ch, port=port, hop_limit=0,
                                      fd=False), ids)
         try:

@@ -131,6 +131,7 @@ class GuardedBus(BusWrapper):
         self.foreign = 0
         self.foreign_ids: dict[int, int] = {}  # bounded sample: first FOREIGN_SAMPLE IDs seen
         self.own_echoes = 0
+        self.reads = 0  # frames or datagrams taken from the interface, whatever became of them
         self._sent: dict[tuple[int, bytes], int] = {}
         self._sent_order: deque[tuple[int, bytes]] = deque()
         self._templates: dict[tuple[int, int, bool, str], tuple[bytes, bytes, bytes]] = {}
@@ -244,14 +245,18 @@ class GuardedBus(BusWrapper):
 
     def _recv_generic(self, timeout: float | None) -> can.Message | None:
         try:
-            return self.bus.recv(timeout)
+            msg = self.bus.recv(timeout)
         except can.CanOperationError as exc:
             if isinstance(exc.__cause__, OSError) or exc.error_code is not None:
                 raise
             if "unpack" not in str(exc) and exc.__cause__ is None:
                 raise
+            self.reads += 1
             self._reject("not_a_frame", _why(exc))
             return None
+        if msg is not None:
+            self.reads += 1
+        return msg
 
     def _recv_udp(self, timeout: float | None) -> can.Message | None:
         try:
@@ -259,10 +264,12 @@ class GuardedBus(BusWrapper):
         except can.CanOperationError as exc:
             if isinstance(exc.__cause__, OSError):
                 raise  # the socket itself failed
+            self.reads += 1
             self._reject("datagram_error", _why(exc))
             return None
         if not res:
             return None
+        self.reads += 1
         data, sender, ts = res
         peek = peek_udp_id(data)
         if peek is not None and (peek[1] or peek[0] not in self.accept):

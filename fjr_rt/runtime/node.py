@@ -41,6 +41,12 @@ FOREIGN_EVENTS = 20
 EMCY_ALIASES = {"foreign_sender": "invalid_data"}
 
 
+class _NoGuard:
+    """What poll() reads of the guard before there is one (a node under construction)."""
+
+    reads = 0
+
+
 class BusNode:
     """A process on the bus: one Protocol (tx counters), one Receiver, one recorder."""
 
@@ -51,6 +57,7 @@ class BusNode:
     rx_errors = 0
     _own_ids: frozenset[int] = frozenset()
     _wait_fd = -1  # the socket pump() waits on, or -1: wait in poll()
+    guard: GuardedBus = _NoGuard()  # type: ignore[assignment]  # set in __init__
     send_time = 0.0  # s inside bus.send since cycle_begin() (CycleStats.sending)
 
     def __init__(self, bus: can.BusABC, recorder: RunRecorder, rx_names: list[str],
@@ -290,6 +297,7 @@ class BusNode:
         arrived (kernel receive timestamp), earlier when the process was not scheduled.
         A dead bus (interface down) is a bus error: recorded, then :class:`BusDown` is raised.
         """
+        reads = self.guard.reads
         try:
             msg = self.bus.recv(timeout=timeout)
         except (can.CanError, OSError, ValueError) as exc:
@@ -298,7 +306,9 @@ class BusNode:
         if self._rx_error_since is not None:
             self.rec.event("bus_recovered", after_s=round(t - self._rx_error_since, 6), errors=self.rx_errors)
             self._rx_error_since = None
-        self.rx_empty = msg is None
+        # empty only when nothing was read: an echo, a foreign or a rejected frame the guard
+        # dropped is not the end of the queue (pump drains on at the deadline)
+        self.rx_empty = msg is None and self.guard.reads == reads
         if msg is None:
             return None, None, t
         if msg.arbitration_id == self._own_hb_id:
