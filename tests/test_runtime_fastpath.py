@@ -164,6 +164,10 @@ def test_a_realtime_pair_with_idle_pollers_reports_them_and_leaves_none(tmp_path
         assert len(rt) == 1 and "cpu_dma_latency" in rt[0]
         assert rt[0]["idle_poll"].startswith(f"{ncpu} SCHED_IDLE poller"), rt[0]
     assert _children_polling() <= before
+    # the controller aligned its deadlines to the feedback's phase once, early in the run
+    ph = [e for e in read_events(tmp_path / "run" / "controller" / "events.jsonl") if e["event"] == "phase"]
+    assert len(ph) == 1 and ph[0]["cycle"] < 30, ph
+    assert ph[0]["feedback_sets"] >= 10 and 0.0 <= ph[0]["shift_us"] < 1000.0
 
 
 def _children_polling() -> set[int]:

@@ -10,7 +10,7 @@ import can
 import pytest
 
 from fjr_rt.runtime.busio import UDP_HOP_LIMIT, bus_config, open_bus
-from fjr_rt.runtime.timing import CycleStats
+from fjr_rt.runtime.timing import CycleStats, phase_shift
 
 
 def _ns(**kw) -> argparse.Namespace:
@@ -51,3 +51,21 @@ def test_cycle_stats_split_compute_into_sending_and_own_work():
     assert s["compute_sending"]["median_us"] == pytest.approx(60.0)
     assert s["compute_own"]["median_us"] == pytest.approx(60.0)
     assert s["compute_own"]["max_us"] == pytest.approx(80.0)
+
+
+def test_phase_shift_puts_the_events_target_after_a_deadline():
+    ts = 1e-3
+    # feedback 20 us before each deadline (offset -20 us = 980 us): move 480 us later
+    assert phase_shift([-20e-6, -21e-6, -19e-6, 980e-6 - 2 * ts], ts, 0.5 * ts) == pytest.approx(480e-6)
+    # offsets on both sides of the wrap average to the wrap, not to half a period
+    assert phase_shift([990e-6, 10e-6], ts, 0.5 * ts) == pytest.approx(500e-6)
+    assert phase_shift([500e-6], ts, 0.5 * ts) == pytest.approx(0.0, abs=1e-12)
+    rng = random.Random(3)
+    for _ in range(200):
+        centre, target = rng.uniform(0, ts), rng.uniform(0, ts)
+        offs = [centre + rng.gauss(0, 30e-6) + rng.randrange(-3, 4) * ts for _ in range(20)]
+        s = phase_shift(offs, ts, target)
+        assert 0.0 <= s < ts
+        after = [(o - s) % ts for o in offs]  # the offsets from the moved deadlines
+        err = (phase_shift(after, ts, target) + ts / 2) % ts - ts / 2
+        assert abs(err) < 1e-9

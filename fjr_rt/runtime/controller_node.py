@@ -5,7 +5,8 @@ computes u_k, sends CMD(seq k) and SYNC(k+1); the emulator integrates exactly on
 period with u_k and answers with the feedback of x(t_{k+1}) (FB_DRIVE echoing seq k).
 SYNC(0) asks for x(t_0) without integrating.
 
-Real-time: cycles on absolute deadlines; each uses the newest valid feedback.
+Real-time: cycles on absolute deadlines, moved once (after ALIGN_AFTER cycles) so that the
+feedback arrives half a period before each; each uses the newest valid feedback.
 
 Safety: no fresh valid feedback for ``watchdog_periods`` periods (real-time) or within
 ``lockstep_timeout`` (lock-step) -> zero commands and FAULT; no peer within
@@ -46,13 +47,19 @@ from ..sim import n_steps, pack_controller
 from .node import EXIT_FAULT, EXIT_OK, MODE_CODES, BusDown, BusNode, PeerTracker
 from .options import RuntimeOptions, bus_guard_options
 from .recorder import RunRecorder
-from .timing import Deadlines, now
+from .timing import Deadlines, now, phase_shift
 
 TRACE_COLUMNS = (
     "cycle", "t", "wall", "theta_d1", "theta_d2", "theta1", "theta2", "theta_m1", "theta_m2",
     "ia1", "ia2", "u1", "u2", "E1", "E2", "e1", "e2", "de1", "de2", "theta_md1", "theta_md2",
     "Theta_norm1", "Theta_norm2", "fb_age", "late_us", "compute_us",
 )
+
+
+#: the real-time grid is aligned to the feedback's arrival phase once, after this many
+#: cycles, from the arrivals of the last ALIGN_CYCLES of them (the first ones are cold)
+ALIGN_AFTER = 25
+ALIGN_CYCLES = 20
 
 
 class ControllerNode(BusNode):
@@ -88,6 +95,7 @@ class ControllerNode(BusNode):
         self.fb_time = -math.inf  # arrival of the newest complete feedback set
         self.fb_echo = -1
         self.fb_sets = 0
+        self.fb_arrival = -math.inf  # kernel arrival time of the newest complete set (monotonic s)
         self.drive_fault = False
         self._cmd_sent_at = np.full(SEQ_MOD, np.nan)
         self.errors = np.full((self.steps + 1, 2), np.nan)
@@ -137,6 +145,7 @@ class ControllerNode(BusNode):
             self.ia[0], self.ia[1] = values[i1], values[i2]
             self.fb_echo = values[ie]
             self.fb_time = t
+            self.fb_arrival = min(t, self.arrival)
             self.fb_sets += 1
             self._enc[FB_ENC1] = self._enc[FB_ENC2] = None
             fault = bool(values[f1] or values[f2])
@@ -390,6 +399,8 @@ class ControllerNode(BusNode):
         self.set_state("operational")
         watchdog = self.opts.watchdog_periods * self.ts
         grid = Deadlines(self.ts, now())
+        offsets: list[float] = []  # feedback arrival - deadline, s (the phase alignment)
+        fb_seen = self.fb_sets
         k = 0
         while k <= self.steps:
             self.pump(grid.deadline)  # sleep in recv until the deadline, handling frames
@@ -414,6 +425,9 @@ class ControllerNode(BusNode):
             self.control(k, late, fb_age)
             self.heartbeat(t_wake)
             self.rec.maybe_flush()
+            if k < ALIGN_AFTER and self.fb_sets != fb_seen and k >= ALIGN_AFTER - ALIGN_CYCLES:
+                offsets.append(self.fb_arrival - grid.deadline)
+            fb_seen = self.fb_sets
             # cycles skipped to keep the phase (those past the last cycle are not cycles of
             # the run: recorded + skipped = steps + 1 after a complete run)
             skipped = min(grid.advance(now()), self.steps - k)
@@ -421,7 +435,26 @@ class ControllerNode(BusNode):
                 self.stats.overruns += 1
                 self.stats.skipped += skipped
                 self.rec.event("overrun", cycle=k, skipped=skipped)
+            if k < ALIGN_AFTER <= k + 1 + skipped:
+                self._align(grid, offsets, k)
             k += 1 + skipped
+
+    def _align(self, grid: Deadlines, offsets: list[float], k: int) -> None:
+        """Move the deadlines once so that the feedback arrives half a period before each.
+
+        The emulator steps on its own grid; where its feedback happened to arrive just before
+        the controller's deadlines, every cycle began by handling the frames of the set
+        (period error p50 72 us against 23 us here, in runs of either phase). From the arrival
+        phase of the sets of ALIGN_CYCLES cycles, the next deadline moves later by less than a
+        period, once: that one period is longer, as after a late cycle; then feedback within
+        +-ts/2 of its phase meets no deadline."""
+        if len(offsets) < ALIGN_CYCLES // 2:  # a lossy start: keep the grid, say so
+            self.rec.event("phase", cycle=k, feedback_sets=len(offsets), shift_us=0.0)
+            return
+        shift = phase_shift(offsets, self.ts, 0.5 * self.ts)
+        grid.deadline += shift
+        self.rec.event("phase", cycle=k, feedback_sets=len(offsets), shift_us=round(shift * 1e6, 1),
+                       feedback_before_deadline_us=round(0.5 * self.ts * 1e6, 1))
 
     # -- end -----------------------------------------------------------------------
     def finish(self) -> int:

@@ -41,6 +41,15 @@ class Deadlines:
         return 0
 
 
+def phase_shift(offsets: np.ndarray | list[float], period: float, target: float) -> float:
+    """How much later (s, in [0, period)) a grid of deadlines must move so that events seen
+    ``offsets`` s after a deadline (any whole number of periods off: the offsets count mod
+    ``period``) come ``target`` s after one: their circular mean minus ``target``, mod period."""
+    a = np.asarray(offsets, dtype=float) % period * (2 * np.pi / period)
+    mean = np.arctan2(np.sin(a).mean(), np.cos(a).mean()) / (2 * np.pi) * period
+    return float((mean - target) % period)
+
+
 @dataclass
 class CycleStats:
     """Per-cycle timing samples (seconds), kept in preallocated arrays."""
