@@ -137,6 +137,27 @@ def test_send_data_reaches_another_bus_and_its_echo_is_dropped():
         rx.shutdown()
 
 
+def test_without_a_template_send_data_sends_through_python_can(monkeypatch):
+    import fjr_rt.runtime.guard as guard
+
+    def refuse(*a, **k):
+        raise ValueError("no udp_multicast template: python-can's datagram differs")
+
+    monkeypatch.setattr(guard, "udp_datagram_template", refuse)
+    port = random.randrange(43000, 47000)
+    ch = "239.74.163.12"
+    tx = GuardedBus(can.Bus(interface="udp_multicast", channel=ch, port=port, hop_limit=0), Protocol().by_id)
+    rx = can.Bus(interface="udp_multicast", channel=ch, port=port, hop_limit=0)
+    try:
+        tx.send_data(0x123, b"\x01\x02", 5.0, False, "udp0")
+        got = wait_for(lambda: rx.recv(0.1), 5, "the frame on the other bus")
+        assert (got.arbitration_id, bytes(got.data), got.is_fd) == (0x123, b"\x01\x02", False)
+        assert tx._templates == {(0x123, 2, False, "udp0"): ()}  # tried once, then python-can's send
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+
+
 def test_a_frame_recorded_from_its_parts_logs_as_its_message(tmp_path):
     msg = can.Message(arbitration_id=0x21, data=bytes(range(16)), is_extended_id=False, is_fd=True,
                       bitrate_switch=True, timestamp=1797624147.125, is_rx=False)

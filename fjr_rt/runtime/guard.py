@@ -55,13 +55,14 @@ _TS_MARK = 1234567.890625
 _DATA_MARK = bytes(range(0xA1, 0xA1 + 64))
 
 
-def udp_datagram_template(fid: int, length: int, fd: bool, channel: str) -> tuple[bytes, bytes, bytes]:
+def udp_datagram_template(fid: int, length: int, fd: bool, channel: str) -> tuple[bytes, ...]:
     """(head, mid, tail): python-can's udp_multicast datagram of a standard-ID data frame
     ``fid`` with ``length`` bytes is ``head + float64(timestamp) + mid + data + tail``.
 
     Cut out of what python-can's own ``pack_message`` (msgpack) makes of a message with
     marked timestamp and data, and checked against it on a second message, so that a changed
-    python-can fails here (ValueError) instead of sending other datagrams than its own."""
+    python-can fails here (ValueError; the guard then sends through python-can) instead of
+    sending other datagrams than its own."""
     from can.interfaces.udp_multicast.utils import pack_message
 
     def message(ts: float, data: bytes) -> can.Message:
@@ -134,7 +135,7 @@ class GuardedBus(BusWrapper):
         self.reads = 0  # frames or datagrams taken from the interface, whatever became of them
         self._sent: dict[tuple[int, bytes], int] = {}
         self._sent_order: deque[tuple[int, bytes]] = deque()
-        self._templates: dict[tuple[int, int, bool, str], tuple[bytes, bytes, bytes]] = {}
+        self._templates: dict[tuple[int, int, bool, str], tuple[bytes, ...]] = {}  # () = none
         super().__init__(channel=self.channel_info, **kwargs)
         self.kernel_filter = False
         if not self.udp and self.accept:
@@ -189,18 +190,26 @@ class GuardedBus(BusWrapper):
         """Send one standard-ID data frame as :meth:`send` would send its ``can.Message``
         (bitrate switch with FD), without building the message: on udp_multicast the
         datagram is python-can's, from a template (:func:`udp_datagram_template`), so the
-        cycle pays neither the message nor msgpack."""
-        if self._mc is None:
+        cycle pays neither the message nor msgpack; without a template, python-can's send."""
+        mc = self._mc
+        t: tuple[bytes, ...] = ()
+        if mc is not None:
+            key = (fid, len(data), fd, channel)
+            found = self._templates.get(key)
+            if found is None:
+                try:
+                    found = udp_datagram_template(fid, len(data), fd, channel)
+                except ValueError:  # a python-can that packs otherwise: its own send, always
+                    found = ()
+                self._templates[key] = found
+            t = found
+        if mc is None or not t:
             self.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
                                   bitrate_switch=fd, timestamp=timestamp, channel=channel, is_rx=False))
             return
         if fd and not self._fd:  # python-can's own check (UdpMulticastBus.send)
             raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
-        key = (fid, len(data), fd, channel)
-        t = self._templates.get(key)
-        if t is None:
-            t = self._templates[key] = udp_datagram_template(fid, len(data), fd, channel)
-        self._mc.send(b"".join((t[0], _F64(timestamp), t[1], data, t[2])))
+        mc.send(b"".join((t[0], _F64(timestamp), t[1], data, t[2])))
         if self.echoes_own_frames:
             sent = (fid, data)
             self._sent[sent] = self._sent.get(sent, 0) + 1
