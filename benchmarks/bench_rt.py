@@ -4,6 +4,7 @@ rt-tests) is installed, a cyclictest of the same length in the same run: the hos
 
     .venv/bin/python benchmarks/bench_rt.py [--duration 20] [--case 1] [--config bus.yaml]
                                             [--idle-poll] [--no-cyclictest] [--keep DIR]
+                                            [--pieces | --pieces-only]
 
 Prints the controller's period error p50 / p99 / p99.9 (from its trace.csv, one sample per
 cycle) beside cyclictest's (from its latency histogram, 1 kHz like the controller), their
@@ -88,41 +89,90 @@ def read_trace(path: Path) -> tuple[list[str], np.ndarray]:
     return cols, data
 
 
-def cycle_pieces(n: int = 20000) -> None:
-    """The controller cycle's own pieces alone, in this process (µs per call, mean of n)."""
+def cycle_pieces(n: int = 3000) -> None:
+    """The cycle's pieces alone, in this process (SCHED_FIFO if allowed): µs per call, p50 / p99
+    of ``n`` calls, back to back, then once per 1 ms with a sleep in between (as the cycle runs:
+    the CPU may halt), then the same with idle pollers (fjr_rt.runtime.idle)."""
+    import tempfile
     import time
 
     import can
 
     from fjr_rt.config import load_config
     from fjr_rt.controller import N_DIAG, controller_step_inplace, initial_state
+    from fjr_rt.protocol import FB_ENC1, Protocol
+    from fjr_rt.runtime.guard import GuardedBus
+    from fjr_rt.runtime.idle import IdlePollers
+    from fjr_rt.runtime.recorder import RunRecorder
     from fjr_rt.sim import kernel_args
     from plant_emulator.sensors import command_on_bus
 
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+    except OSError:
+        pass
     ka = kernel_args(load_config(case=1))
     st, z = initial_state(), np.zeros(2)
     th, thm, ia, u, ub = z.copy(), z.copy(), z.copy(), z.copy(), z.copy()
     thd, diag = np.array([0.1, 0.2]), np.zeros((2, N_DIAG))
-    bus = can.Bus(interface="udp_multicast", channel="239.255.77.7", port=41077, fd=True,
-                  receive_own_messages=False)
-    msg = can.Message(arbitration_id=0x10, data=bytes(16), is_extended_id=False, is_fd=True)
+    proto = Protocol()
+    encode = proto.encoder(FB_ENC1)
+    fid = proto.frame_id(FB_ENC1)
+    port = 41077 + os.getpid() % 1000
+    tx = GuardedBus(can.Bus(interface="udp_multicast", channel="239.255.77.7", port=port, fd=True, hop_limit=0),
+                    proto.by_id)
+    rx = can.Bus(interface="udp_multicast", channel="239.255.77.7", port=port, fd=True, hop_limit=0)
+    tmp = tempfile.TemporaryDirectory(prefix="fjr-pieces-")
+    rec = RunRecorder(tmp.name, tuple(f"c{i}" for i in range(26)), writer_thread=False)
+    row = tuple(float(i) for i in range(26))
     pieces = {
         "controller_step_inplace": lambda: controller_step_inplace(ka.kind, st, th, thm, ia, thd, ka.cp, u, diag),
         "command_on_bus (quantize)": lambda: command_on_bus(u, ka.q, True, ub),
+        "encode one frame (E2E)": lambda: encode(0.1, 0.2),
         "can.Message(...)": lambda: can.Message(arbitration_id=0x10, data=bytes(16), is_extended_id=False,
                                                 is_fd=True, bitrate_switch=True, timestamp=time.time(),
                                                 channel="udp0", is_rx=False),
-        "udp_multicast bus.send": lambda: bus.send(msg),
+        "trace row queued": lambda: rec.row(row),
+        "guard.send_data (1 listener)": lambda: tx.send_data(fid, bytes(16), time.time(), True, "udp0"),
     }
-    try:
-        for name, fn in pieces.items():
-            fn()
+
+    def run(fn, paced: bool) -> tuple[float, float]:
+        ts = np.zeros(n)
+        t = time.monotonic()
+        for i in range(n):
+            if paced:
+                t += 0.001
+                time.sleep(max(0.0, t - time.monotonic()))
             t0 = time.perf_counter()
-            for _ in range(n):
-                fn()
-            print(f"cycle piece {name:<28s} {(time.perf_counter() - t0) / n * 1e6:7.2f} us per call (alone)")
+            fn()
+            ts[i] = time.perf_counter() - t0
+            while rx.recv(0.0) is not None:  # keep the sockets' queues short
+                pass
+            while tx.recv(0.0) is not None:
+                pass
+            if i % 100 == 0:
+                rec.flush()
+        return float(np.median(ts)) * 1e6, float(np.percentile(ts, 99)) * 1e6
+
+    try:
+        results = {name: [run(fn, False), run(fn, True)] for name, fn in pieces.items()}
+        policy = os.sched_getscheduler(0)
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # a poller inherits the policy
+        pollers = IdlePollers(os.sched_getaffinity(0))
+        if policy == os.SCHED_FIFO:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        with pollers:
+            for name, fn in pieces.items():
+                results[name].append(run(fn, True))
+        print(f"cycle pieces, us per call p50 / p99 ({n} calls; idle pollers: {pollers.granted})")
+        print(f"  {'piece':<30} {'back to back':>14} {'once per ms':>14} {'once per ms, polled':>20}")
+        for name, r in results.items():
+            print(f"  {name:<30} " + " ".join(f"{a:6.1f} / {b:6.1f}".rjust(w) for (a, b), w in zip(r, (14, 14, 20))))
     finally:
-        bus.shutdown()
+        rec.close()
+        tmp.cleanup()
+        tx.shutdown()
+        rx.shutdown()
 
 
 def main(argv=None) -> int:
@@ -135,8 +185,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-cyclictest", action="store_true")
     ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
     ap.add_argument("--pieces", action="store_true",
-                    help="also time the controller cycle's pieces alone (step, quantize, message, send)")
+                    help="also time the cycle's pieces alone: back to back, once per ms, once per ms with idle pollers")
+    ap.add_argument("--pieces-only", action="store_true", help="only time the cycle's pieces (no pair)")
     args = ap.parse_args(argv)
+    if args.pieces_only:
+        cycle_pieces()
+        return 0
 
     hil = Path(sys.executable).with_name("fjr-hil")
     print(f"bench_rt: {os.cpu_count()} CPUs, case {args.case}, {args.duration:g} s real time, "
