@@ -194,7 +194,7 @@ def rogue(interface: str, channel: str, port: int | None, frame: str, count: int
     names = proto.signal_names(frame)
     kw: dict[str, Any] = {"interface": interface, "channel": channel}
     if interface == "udp_multicast":
-        kw.update(port=port, fd=False)
+        kw.update(port=port, fd=False, hop_limit=0)  # never off this host (as UdpSender)
     bus = can.Bus(**kw)
     n = 0
     try:

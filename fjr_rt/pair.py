@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import IO, Any
 from collections.abc import Iterable, Mapping, Sequence
 
-from .runtime.busio import vcan_available
+from .runtime.busio import UDP_HOP_LIMIT, vcan_available
 from .runtime.recorder import read_events, read_trace
 
 #: Working directory of the children (the checkout: relative config paths resolve).
@@ -60,8 +60,8 @@ class PairBus:
     @property
     def kwargs(self) -> dict[str, Any]:
         kw: dict[str, Any] = {"interface": self.interface, "channel": self.channel}
-        if self.port is not None:
-            kw.update(port=self.port, fd=False)
+        if self.port is not None:  # a third node's frames stay on this host, as the pair's do
+            kw.update(port=self.port, fd=False, hop_limit=UDP_HOP_LIMIT)
         return kw
 
     def open(self) -> Any:
