@@ -333,10 +333,12 @@ class EmulatorNode(BusNode):
             late = t_wake - grid.deadline
             t0 = self.cycle_begin()
             step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True)
+            self.cycle_end(late, t0)
+            # after the step's work, as the controller does: the 10 Hz heartbeat is no part of
+            # the plant's step (timed inside it, every 100th cycle sent a fourth frame: the p99)
             if step % per_period == 0:
                 self.check_session(t_wake)
             self.heartbeat(t_wake)
-            self.cycle_end(late, t0)
             self.rec.maybe_flush()
             skipped = grid.advance(now())
             if skipped:  # keep simulated time = wall time: integrate the missed steps too
