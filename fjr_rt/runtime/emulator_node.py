@@ -332,11 +332,14 @@ class EmulatorNode(BusNode):
                 break
             late = t_wake - grid.deadline
             t0 = self.cycle_begin()
-            step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True)
+            step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True,
+                                           record=False)
             self.cycle_end(late, t0)
-            # after the step's work, as the controller does: the 10 Hz heartbeat is no part of
-            # the plant's step (timed inside it, every 100th cycle sent a fourth frame: the p99)
+            # after the step's work, as the controller does: its trace row (the state it left),
+            # and the 10 Hz heartbeat, no part of the plant's step (timed inside it, every 100th
+            # cycle sent a fourth frame: the p99)
             if step % per_period == 0:
+                self.record(step // per_period, self.t_sim)
                 self.check_session(t_wake)
             self.heartbeat(t_wake)
             self.rec.maybe_flush()
@@ -353,10 +356,11 @@ class EmulatorNode(BusNode):
                         break
 
     def _realtime_step(self, step: int, h: float, substeps: int, per_period: int, t_wall: float,
-                       watchdog: float, publish: bool) -> tuple[int, bool]:
+                       watchdog: float, publish: bool, record: bool = True) -> tuple[int, bool]:
         """One real-time plant step of h s: the command watchdog at wall time ``t_wall``, the
-        voltage, the integration; at each control period a trace row (and the feedback, if
-        ``publish`` and the plant is inside its envelope). Returns (steps done, inside envelope)."""
+        voltage, the integration; at each control period a trace row (unless ``record`` is
+        False: the caller queues it after the timed work) and the feedback (if ``publish`` and
+        the plant is inside its envelope). Returns (steps done, inside envelope)."""
         if not self.latched and t_wall - self.cmd_time >= watchdog:
             self.latch("command_timeout", step)
         self._choose_voltage()
@@ -364,7 +368,8 @@ class EmulatorNode(BusNode):
         step += 1
         self.t_sim = step * h
         if step % per_period == 0:
-            self.record(step // per_period, self.t_sim)
+            if record:
+                self.record(step // per_period, self.t_sim)
             if ok and publish:
                 self.publish()
         return step, ok
