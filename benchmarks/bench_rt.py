@@ -19,6 +19,7 @@ ratio's reference, and cyclictest on CPUs that may halt, for comparison.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -101,6 +102,7 @@ def cycle_pieces(n: int = 3000) -> None:
     from fjr_rt.config import load_config
     from fjr_rt.controller import N_DIAG, controller_step_inplace, initial_state
     from fjr_rt.protocol import FB_ENC1, Protocol
+    from fjr_rt.runtime.busio import data_frame
     from fjr_rt.runtime.guard import GuardedBus
     from fjr_rt.runtime.idle import IdlePollers
     from fjr_rt.runtime.recorder import RunRecorder
@@ -129,9 +131,7 @@ def cycle_pieces(n: int = 3000) -> None:
         "controller_step_inplace": lambda: controller_step_inplace(ka.kind, st, th, thm, ia, thd, ka.cp, u, diag),
         "command_on_bus (quantize)": lambda: command_on_bus(u, ka.q, True, ub),
         "encode one frame (E2E)": lambda: encode(0.1, 0.2),
-        "can.Message(...)": lambda: can.Message(arbitration_id=0x10, data=bytes(16), is_extended_id=False,
-                                                is_fd=True, bitrate_switch=True, timestamp=time.time(),
-                                                channel="udp0", is_rx=False),
+        "can.Message(...)": lambda: data_frame(0x10, bytes(16), time.time(), True, "udp0"),
         "trace row queued": lambda: rec.row(row),
         "guard.send_data (1 listener)": lambda: tx.send_data(fid, bytes(16), time.time(), True, "udp0"),
     }
@@ -236,12 +236,9 @@ def main(argv=None) -> int:
     if not args.no_cyclictest:
         floors = [("", False)] if not args.idle_poll else [(" (idle pollers)", True), (" (CPUs may halt)", False)]
         for i, (label, poll) in enumerate(floors):
-            if poll:
-                from fjr_rt.runtime.idle import IdlePollers
+            from fjr_rt.runtime.idle import IdlePollers
 
-                with IdlePollers(os.sched_getaffinity(0)):
-                    ct = cyclictest(args.duration)
-            else:
+            with IdlePollers(os.sched_getaffinity(0)) if poll else contextlib.nullcontext():
                 ct = cyclictest(args.duration)
             if ct is None:
                 print("cyclictest: not installed (apt-get install rt-tests) or failed: no floor")

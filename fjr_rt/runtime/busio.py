@@ -27,6 +27,14 @@ DEFAULT_CHANNEL = "vcan0"
 UDP_HOP_LIMIT = 0
 
 
+def data_frame(fid: int, data: bytes, timestamp: float, fd: bool, channel: str) -> can.Message:
+    """The ``can.Message`` of a frame a node sends: standard ID ``fid``, CAN FD with bitrate
+    switch when ``fd`` (what the guard's datagram template, the record and the interfaces'
+    ``send`` all build it as)."""
+    return can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd, bitrate_switch=fd,
+                       timestamp=timestamp, channel=channel, is_rx=False)
+
+
 class BusWrapper(can.BusABC):
     """A python-can bus that wraps another, ``self.bus`` (set by the subclass before
     ``BusABC.__init__``): its state, file descriptor, transmit-buffer flush and shutdown pass

@@ -154,7 +154,7 @@ class ControllerNode(BusNode):
             self.drive_fault = fault
             sent = self._cmd_sent_at[self.fb_echo] if self.fb_echo != NO_SEQ else math.nan
             if sent == sent:
-                self.stats.rtt.append(min(t, self.arrival) - sent)  # to the frame's arrival
+                self.stats.rtt.append(self.fb_arrival - sent)  # to the frame's arrival
                 self._cmd_sent_at[self.fb_echo] = math.nan
         elif name == FB_ENC1 or name == FB_ENC2:
             a, b, c, d = self._i_enc

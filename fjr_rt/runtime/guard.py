@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterable
 
 import can
 
-from .busio import BusWrapper
+from .busio import BusWrapper, data_frame
 
 #: How many distinct foreign IDs are kept (with their counts) as a sample.
 FOREIGN_SAMPLE = 16
@@ -65,12 +65,8 @@ def udp_datagram_template(fid: int, length: int, fd: bool, channel: str) -> tupl
     sending other datagrams than its own."""
     from can.interfaces.udp_multicast.utils import pack_message
 
-    def message(ts: float, data: bytes) -> can.Message:
-        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
-                           bitrate_switch=fd, timestamp=ts, channel=channel, is_rx=False)
-
     mark = _DATA_MARK[:length]
-    blob = pack_message(message(_TS_MARK, mark))
+    blob = pack_message(data_frame(fid, mark, _TS_MARK, fd, channel))
     ts = b"\xcb" + _F64(_TS_MARK)
     if length < 1 or len(mark) != length or blob.count(ts) != 1 or blob.count(mark) != 1:
         raise ValueError(f"no udp_multicast template for frame {fid:#x} ({length} bytes)")
@@ -79,7 +75,7 @@ def udp_datagram_template(fid: int, length: int, fd: bool, channel: str) -> tupl
         raise ValueError(f"no udp_multicast template for frame {fid:#x}: data before timestamp")
     head, mid, tail = blob[:i], blob[i + 8:j], blob[j + length:]
     probe_ts, probe = 1797.5, bytes((k * 37 + 11) & 0xFF for k in range(length))
-    if head + _F64(probe_ts) + mid + probe + tail != pack_message(message(probe_ts, probe)):
+    if head + _F64(probe_ts) + mid + probe + tail != pack_message(data_frame(fid, probe, probe_ts, fd, channel)):
         raise ValueError(f"no udp_multicast template for frame {fid:#x}: python-can's datagram differs")
     return head, mid, tail
 
@@ -180,11 +176,14 @@ class GuardedBus(BusWrapper):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.bus.send(msg, timeout)
         if self.echoes_own_frames:
-            key = (msg.arbitration_id, bytes(msg.data))
-            self._sent[key] = self._sent.get(key, 0) + 1
-            self._sent_order.append(key)
-            if len(self._sent_order) > RECENT_SENT:
-                self._forget(self._sent_order.popleft())
+            self._remember_sent((msg.arbitration_id, bytes(msg.data)))
+
+    def _remember_sent(self, key: tuple[int, bytes]) -> None:
+        """A frame now on the wire, whose echo is to come (bounded: RECENT_SENT)."""
+        self._sent[key] = self._sent.get(key, 0) + 1
+        self._sent_order.append(key)
+        if len(self._sent_order) > RECENT_SENT:
+            self._forget(self._sent_order.popleft())
 
     def send_data(self, fid: int, data: bytes, timestamp: float, fd: bool, channel: str) -> None:
         """Send one standard-ID data frame as :meth:`send` would send its ``can.Message``
@@ -204,18 +203,13 @@ class GuardedBus(BusWrapper):
                 self._templates[key] = found
             t = found
         if mc is None or not t:
-            self.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
-                                  bitrate_switch=fd, timestamp=timestamp, channel=channel, is_rx=False))
+            self.send(data_frame(fid, data, timestamp, fd, channel))
             return
         if fd and not self._fd:  # python-can's own check (UdpMulticastBus.send)
             raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
         mc.send(b"".join((t[0], _F64(timestamp), t[1], data, t[2])))
         if self.echoes_own_frames:
-            sent = (fid, data)
-            self._sent[sent] = self._sent.get(sent, 0) + 1
-            self._sent_order.append(sent)
-            if len(self._sent_order) > RECENT_SENT:
-                self._forget(self._sent_order.popleft())
+            self._remember_sent((fid, data))
 
     def _forget(self, key: tuple[int, bytes]) -> None:
         n = self._sent.get(key, 0)

@@ -18,6 +18,7 @@ import can
 
 from ..protocol import SESSION_SET, FrameStatus, Protocol, Receiver
 from ..protocol.dbc_gen import NODE_STATES, RUN_MODES
+from .busio import data_frame
 from .guard import GuardedBus, find_guard
 from .recorder import RunRecorder
 from .timing import CycleStats, format_timing
@@ -161,7 +162,8 @@ class BusNode:
         except (can.CanError, OSError, ValueError) as exc:
             error = exc
         self.send_time += time.perf_counter() - t_send
-        if error is not None and not (_queue_full(error) and self._send_retry(self._message(fid, data, ts))):
+        if error is not None and not (_queue_full(error)
+                                      and self._send_retry(data_frame(fid, data, ts, self.fd, self.rec.channel))):
             self.send_errors += 1
             if _queue_full(error):
                 self.tx_queue_full += 1
@@ -173,14 +175,10 @@ class BusNode:
         self.rec.frame_data(ts, fid, data, self.fd)
         return True
 
-    def _message(self, fid: int, data: bytes, ts: float) -> can.Message:
-        """The ``can.Message`` :meth:`send_values` sends (built only where one is needed)."""
-        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=self.fd,
-                           bitrate_switch=self.fd, timestamp=ts, channel=self.rec.channel, is_rx=False)
-
     def _send_message(self, fid: int, data: bytes, ts: float, fd: bool, channel: str) -> None:
-        """Send through the bus chain's ``send`` (a fault-injecting bus sits above the guard)."""
-        self.bus.send(self._message(fid, data, ts))
+        """:meth:`GuardedBus.send_data` through the bus chain's ``send`` (a fault-injecting bus
+        sits above the guard)."""
+        self.bus.send(data_frame(fid, data, ts, fd, channel))
 
     def cycle_begin(self) -> float:
         """Start timing one cycle's work: returns its start (monotonic s)."""

@@ -35,6 +35,7 @@ import can
 import numpy as np
 
 from ..files import atomic_write_text
+from .busio import data_frame
 
 FLUSH_INTERVAL = 0.1  # s
 
@@ -157,8 +158,7 @@ class RunRecorder:
                 msg = frames.popleft()
                 if type(msg) is tuple:  # frame_data()
                     ts, fid, data, fd = msg
-                    msg = can.Message(timestamp=ts, arbitration_id=fid, data=data, is_extended_id=False,
-                                      is_fd=fd, bitrate_switch=fd, channel=self.channel, is_rx=False)
+                    msg = data_frame(fid, data, ts, fd, self.channel)
                 self._frame_writer.on_message_received(msg)
                 if not pace():
                     break
