@@ -3,7 +3,8 @@ configured bus (udp_multicast on loopback by default), and, when ``cyclictest`` 
 rt-tests) is installed, a cyclictest of the same length in the same run: the host's floor.
 
     .venv/bin/python benchmarks/bench_rt.py [--duration 20] [--case 1] [--config bus.yaml]
-                                            [--idle-poll] [--no-cyclictest] [--keep DIR]
+                                            [--idle-poll] [--no-ahead] [--no-cyclictest]
+                                            [--no-fixed-work] [--keep DIR]
                                             [--pieces | --pieces-only]
 
 Prints the controller's period error p50 / p99 / p99.9 (from its trace.csv, one sample per
@@ -11,6 +12,13 @@ cycle) beside cyclictest's (from its latency histogram, 1 kHz like the controlle
 ratio (target p99 ratio <= 2), and compute per cycle p50 / p99 / p99.9 of the controller
 (trace.csv) and median / p99 of the emulator (summary.json). The figures are reported,
 never asserted; the load average is printed with them (the machine may be shared).
+
+The emulator's line splits its compute into the deadline's work and the step prepared ahead
+when its command arrived (``bus.emulator_ahead``, the default; ``--no-ahead`` turns it off).
+After the pair and cyclictest, a fixed piece of pure-Python work, calibrated (once per ms) to
+the emulator's median compute, runs once per ms for as long in a SCHED_FIFO process that holds
+/dev/cpu_dma_latency at 0 as the nodes do: its p99 is the host's spread on work of that size,
+the floor for the emulator's compute p99 (``--no-fixed-work`` skips it).
 
 ``--idle-poll`` runs the pair with ``configs/bus/idle_poll.yaml`` (no CPU halts between
 cycles: fjr_rt.runtime.idle) and the floor twice: cyclictest under the same idle pollers, the
@@ -81,6 +89,59 @@ def cyclictest(duration: float) -> tuple[float, float, float, float] | None:
         return float(us[i]) if i < len(us) else float("inf")
 
     return q(0.5), q(0.99), q(0.999), (mx if mx is not None else float(us[n > 0].max()))
+
+
+#: the fixed-work floor's child: argv duration s, work µs; prints p50 p99 p99.9 (µs) and loops
+FIXED_WORK = r"""
+import os, select, sys, time
+import numpy as np
+from fjr_rt.runtime.idle import CpuDmaLatency
+duration, work_us = float(sys.argv[1]), float(sys.argv[2])
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+except OSError:
+    pass
+held = CpuDmaLatency(0)
+
+def work(n):
+    s = 0
+    for i in range(n):
+        s += i & 7
+    return s
+
+def paced(loops, n):
+    ts = np.zeros(n)
+    deadline = time.monotonic()
+    for i in range(n):
+        deadline += 0.001
+        r = deadline - time.monotonic()
+        if r > 0:
+            select.select([], [], [], r)
+        t0 = time.perf_counter(); work(loops); ts[i] = time.perf_counter() - t0
+    return ts
+
+# calibrated once per ms (as the work runs: the CPU idles in between), to the median asked for
+loops = 16
+while np.median(paced(loops, 20)) < work_us * 1e-6 / 2:
+    loops *= 2
+for _ in range(3):
+    loops = max(1, round(loops * work_us * 1e-6 / np.median(paced(loops, 200))))
+ts = paced(loops, int(duration * 1000)) * 1e6
+held.close()
+print(loops, np.median(ts), np.percentile(ts, 99), np.percentile(ts, 99.9))
+"""
+
+
+def fixed_work(duration: float, work_us: float) -> tuple[int, float, float, float] | None:
+    """(loop count, p50, p99, p99.9 µs) of the fixed-work floor (FIXED_WORK), or None."""
+    proc = subprocess.run([sys.executable, "-c", FIXED_WORK, str(duration), str(work_us)],
+                          capture_output=True, text=True, timeout=duration * 5 + 60,
+                          cwd=Path(__file__).resolve().parents[1])
+    if proc.returncode != 0:
+        print(f"fixed work failed: {proc.stderr.strip()[-300:]}")
+        return None
+    loops, p50, p99, p999 = proc.stdout.split()
+    return int(loops), float(p50), float(p99), float(p999)
 
 
 def read_trace(path: Path) -> tuple[list[str], np.ndarray]:
@@ -182,7 +243,10 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="YAML overlay for both processes (e.g. a vcan0 bus)")
     ap.add_argument("--idle-poll", action="store_true",
                     help="keep the CPUs from halting (configs/bus/idle_poll.yaml), for the pair and the floor")
+    ap.add_argument("--no-ahead", action="store_true",
+                    help="the emulator computes each step at its deadline (bus.emulator_ahead: false)")
     ap.add_argument("--no-cyclictest", action="store_true")
+    ap.add_argument("--no-fixed-work", action="store_true", help="no fixed-work floor after the pair")
     ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
     ap.add_argument("--pieces", action="store_true",
                     help="also time the cycle's pieces alone: back to back, once per ms, once per ms with idle pollers")
@@ -203,6 +267,10 @@ def main(argv=None) -> int:
             cmd += ["--config", args.config]
         if args.idle_poll:
             cmd += ["--config", str(IDLE_POLL_CONFIG)]
+        if args.no_ahead:
+            overlay = Path(tmp) / "no_ahead.yaml"
+            overlay.write_text("bus:\n  emulator_ahead: false\n")
+            cmd += ["--config", str(overlay)]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 10 + 300)
         if proc.returncode != 0:
             print(f"fjr-hil failed ({proc.returncode}): {proc.stderr.strip()[-400:]}")
@@ -224,6 +292,11 @@ def main(argv=None) -> int:
         print(f"emulator   compute       p50 {ec.get('median_us', float('nan')):8.1f}  p99 "
               f"{ec.get('p99_us', float('nan')):8.1f}  max {ec.get('max_us', float('nan')):8.1f} us "
               f"(target p99 <= 150 us)")
+        ahead, whole = esum["timing"].get("prepared_ahead") or {}, esum["timing"].get("compute_with_ahead") or {}
+        if ahead.get("cycles"):
+            print(f"  emulator steps prepared ahead {ahead['cycles']} of {esum['timing']['cycles']}: that work "
+                  f"p50 {ahead['median_us']:7.1f}  p99 {ahead['p99_us']:7.1f} us (when the command arrived); "
+                  f"compute + it p50 {whole['median_us']:7.1f}  p99 {whole['p99_us']:7.1f} us")
     # where compute goes: inside the interface's send calls (kernel + python-can packing, per
     # cycle) and the rest, the node's own work
     for role, summ in (("controller", csum), ("emulator", esum)):
@@ -248,6 +321,14 @@ def main(argv=None) -> int:
             if i == 0:  # the floor of the pair's own conditions
                 print(f"ratio controller / cyclictest{label}: p50 {l50 / max(ct[0], 1):.2f}  p99 "
                       f"{l99 / max(ct[1], 1):.2f} (target <= 2)  p99.9 {l999 / max(ct[2], 1):.2f}")
+    if not args.no_fixed_work and ec and ec.get("median_us"):
+        fw = fixed_work(args.duration, ec["median_us"])
+        if fw is not None:
+            loops, f50, f99, f999 = fw
+            print(f"fixed work 1 kHz ({loops} loops)   p50 {f50:6.1f}  p99 {f99:8.1f}  p99.9 {f999:8.1f} us "
+                  f"(pure Python, the emulator's median; SCHED_FIFO, cpu_dma_latency 0)")
+            print(f"ratio emulator compute / fixed work: p50 {ec['median_us'] / f50:.2f}  p99 "
+                  f"{ec['p99_us'] / f99:.2f}")
     if args.pieces:
         cycle_pieces()
     return 0

@@ -93,6 +93,20 @@ class Protocol:
         self._tx_counter[name] = (c + 1) % COUNTER_MODULO
         return c
 
+    def counter(self, name: str) -> int:
+        """The counter the next frame of ``name`` will carry (not advanced)."""
+        return self._tx_counter[name]
+
+    def advance(self, name: str) -> None:
+        """Advance ``name``'s counter past a frame encoded with :meth:`encode_at`."""
+        c = self._tx_counter[name]
+        self._tx_counter[name] = c + 1 if c < COUNTER_MODULO - 1 else 0
+
+    def encode_at(self, name: str, counter: int, *values: Any) -> bytes:
+        """:meth:`encoder`'s frame with the given ``counter``, no counter advanced (a frame
+        prepared ahead of its send: :meth:`advance` when it is sent)."""
+        return self._enc[name](*values, counter)
+
     def encode(self, name: str, values: dict[str, Any]) -> bytes:
         """Encode one frame of ``name``; CRC and rolling counter are filled in."""
         codec = self.codecs[name]

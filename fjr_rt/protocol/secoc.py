@@ -140,6 +140,19 @@ class Authenticator:
         """The 16-byte FD payload of ``pdu``: PDU | FV low 24 bits | MAC."""
         fv = self._tx.get(fid, 0)
         self._tx[fid] = fv + 1
+        return self.seal_at(fid, pdu, fv)
+
+    def next_fv(self, fid: int) -> int:
+        """The freshness value the next frame ``fid`` sealed will carry (not advanced)."""
+        return self._tx.get(fid, 0)
+
+    def advance(self, fid: int) -> None:
+        """Advance ``fid``'s freshness past a frame sealed with :meth:`seal_at`."""
+        self._tx[fid] = self._tx.get(fid, 0) + 1
+
+    def seal_at(self, fid: int, pdu: bytes, fv: int) -> bytes:
+        """:meth:`seal` with freshness value ``fv``, none advanced (a frame prepared ahead of
+        its send: :meth:`advance` when it is sent)."""
         return pdu + (fv & FV_MASK).to_bytes(3, "little") + self.mac(fid, pdu, fv)
 
     def verify(self, fid: int, data: bytes | bytearray) -> bytes | None:

@@ -91,6 +91,12 @@ class EmulatorNode(BusNode):
         self.started = False
         self.announce = True  # say on the console when a controller joins
         self._theta = np.zeros(2)
+        # real time: the next step computed ahead, when its command arrived (_prepare_step)
+        self._rt: tuple[float, int, int] | None = None  # (h, substeps, per_period) while operational
+        self._deadline = math.inf  # the real-time cycle's next deadline (monotonic s)
+        self._prepared: tuple | None = None
+        self._x_next = np.zeros_like(self.x)
+        self._u_next = np.zeros(2)
         self._theta_m = np.zeros(2)
         self._ia = np.zeros(2)
         ix = self.index
@@ -202,6 +208,8 @@ class EmulatorNode(BusNode):
             self.peer.last_seen = t  # any frame of the bound session proves it alive
         if name == CMD:
             self._on_command(values, t)
+            if self._rt is not None and now() < self._deadline:
+                self._prepare_step()
         elif name == SYNC:
             if self.mode == "lockstep":
                 self.lockstep_step(values[self._i_sync])
@@ -223,28 +231,64 @@ class EmulatorNode(BusNode):
         rk4_period(self.x, self.u_applied, t0, h, substeps, self.p)
         self.steps_done += 1
         if not inside_envelope(self.x, self.p):
-            self.rec.event("envelope_exceeded", t_sim=t0 + h, state=[float(v) for v in self.x])
-            self.latch("envelope_exceeded")
-            self.set_state("fault", reason="envelope_exceeded")
-            self.fault_reason = "envelope_exceeded"
-            self.fault_why = f"plant state outside plant.envelope at t = {t0 + h:.4g} s"
+            self._left_envelope(t0 + h)
             return False
         return True
 
-    def publish(self) -> None:
-        measure(self.x, self.q, self.quant, self._theta, self._theta_m, self._ia)
+    def _left_envelope(self, t: float) -> None:
+        """The plant state left plant.envelope at simulated time ``t``: drive latched, FAULT."""
+        self.rec.event("envelope_exceeded", t_sim=t, state=[float(v) for v in self.x])
+        self.latch("envelope_exceeded")
+        self.set_state("fault", reason="envelope_exceeded")
+        self.fault_reason = "envelope_exceeded"
+        self.fault_why = f"plant state outside plant.envelope at t = {t:.4g} s"
+
+    def _feedback(self, x: np.ndarray, seq: int) -> tuple[tuple, tuple, tuple]:
+        """The feedback frames' signal values (FB_ENC1, FB_ENC2, FB_DRIVE) for plant state ``x``,
+        the drive's present flags and ``seq``, the sequence number of the command applied."""
+        measure(x, self.q, self.quant, self._theta, self._theta_m, self._ia)
         theta1, theta2 = self._theta.tolist()
         theta_m1, theta_m2 = self._theta_m.tolist()
         ia1, ia2 = self._ia.tolist()
-        self.send_values(FB_ENC1, theta1, theta_m1)
-        self.send_values(FB_ENC2, theta2, theta_m2)
         fault = int(self.latched)
         if self.enabled and not fault:
             u1, u2 = self.cmd_u.tolist()
-            self.send_values(FB_DRIVE, ia1, ia2, 1, int(abs(u1) >= self.u_max), 0, 1, int(abs(u2) >= self.u_max), 0,
-                             self.applied_seq)
+            drive = (ia1, ia2, 1, int(abs(u1) >= self.u_max), 0, 1, int(abs(u2) >= self.u_max), 0, seq)
         else:
-            self.send_values(FB_DRIVE, ia1, ia2, 0, 0, fault, 0, 0, fault, NO_SEQ)
+            drive = (ia1, ia2, 0, 0, fault, 0, 0, fault, NO_SEQ)
+        return (theta1, theta_m1), (theta2, theta_m2), drive
+
+    def publish(self) -> None:
+        enc1, enc2, drive = self._feedback(self.x, self.applied_seq)
+        self.send_values(FB_ENC1, *enc1)
+        self.send_values(FB_ENC2, *enc2)
+        self.send_values(FB_DRIVE, *drive)
+
+    def _prepare_step(self) -> None:
+        """The next real-time step, computed now that its command has arrived (before the
+        deadline): the state it leads to and, if it publishes, its feedback frames encoded and
+        sealed. The cycle at the deadline sends them only if the step's inputs are still the
+        same then (the same step, voltage, command sequence and drive state: nothing latched,
+        no other command since); else it computes the step itself. Same functions, same
+        inputs: the same state and frames, bit for bit, as the cycle would compute."""
+        t0 = time.perf_counter()
+        h, substeps, per_period = self._rt  # type: ignore[misc]  # set while operational
+        if self.latched or not self.enabled:  # as _choose_voltage will choose
+            u1, u2, seq = 0.0, 0.0, self.applied_seq
+        else:
+            (u1, u2), seq = self.cmd_u.tolist(), self.cmd_seq
+        x, u = self._x_next, self._u_next
+        x[:] = self.x
+        u[0], u[1] = u1, u2
+        rk4_period(x, u, self.t_sim, h, substeps, self.p)
+        ok = bool(inside_envelope(x, self.p))
+        frames = None
+        if ok and (self.steps_done + 1) % per_period == 0:
+            enc1, enc2, drive = self._feedback(x, seq)
+            frames = (self.prepare_values(FB_ENC1, *enc1), self.prepare_values(FB_ENC2, *enc2),
+                      self.prepare_values(FB_DRIVE, *drive))
+        key = (self.steps_done, u1, u2, seq, self.enabled, self.latched)
+        self._prepared = (key, ok, frames, time.perf_counter() - t0)
 
     def record(self, step: int, t: float) -> None:
         x = self.x
@@ -323,7 +367,10 @@ class EmulatorNode(BusNode):
         t_start = now()
         grid = Deadlines(h, t_start)
         step = 0
+        if self.opts.emulator_ahead:
+            self._rt = (h, substeps, per_period)
         while not self.stop_requested and self.state != "fault":
+            self._deadline = grid.deadline
             self.pump(grid.deadline)
             if self.stop_requested:
                 break
@@ -354,6 +401,8 @@ class EmulatorNode(BusNode):
                                                    watchdog, publish=False)
                     if not ok:
                         break
+        self._rt = None
+        self._prepared = None
 
     def _realtime_step(self, step: int, h: float, substeps: int, per_period: int, t_wall: float,
                        watchdog: float, publish: bool, record: bool = True) -> tuple[int, bool]:
@@ -364,13 +413,23 @@ class EmulatorNode(BusNode):
         if not self.latched and t_wall - self.cmd_time >= watchdog:
             self.latch("command_timeout", step)
         self._choose_voltage()
-        ok = self.integrate(self.t_sim, h, substeps)
+        prepared, self._prepared = self._prepared, None
+        frames = None
+        if prepared is not None and prepared[0] == (self.steps_done, *self.u_applied.tolist(), self.applied_seq,
+                                                    self.enabled, self.latched):
+            _key, ok, frames, self.ahead_time = prepared  # computed when the command arrived
+            self.x[:] = self._x_next
+            self.steps_done += 1
+            if not ok:
+                self._left_envelope(self.t_sim + h)
+        else:
+            ok = self.integrate(self.t_sim, h, substeps)
         step += 1
         self.t_sim = step * h
         if step % per_period == 0:
             if record:
                 self.record(step // per_period, self.t_sim)
-            if ok and publish:
+            if ok and publish and (frames is None or self.send_prepared(frames) is None):
                 self.publish()
         return step, ok
 

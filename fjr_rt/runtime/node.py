@@ -42,6 +42,12 @@ FOREIGN_EVENTS = 20
 EMCY_ALIASES = {"foreign_sender": "invalid_data"}
 
 
+#: A frame encoded and sealed ahead of its send (:meth:`BusNode.prepare_values`): message
+#: name, frame ID, payload, its E2E counter and SecOC freshness value (-1 without
+#: authentication), and the session it was protected for.
+PreparedFrame = tuple[str, int, bytes, int, int, tuple[int, int] | None]
+
+
 class _NoGuard:
     """What poll() reads of the guard before there is one (a node under construction)."""
 
@@ -60,6 +66,7 @@ class BusNode:
     _wait_fd = -1  # the socket pump() waits on, or -1: wait in poll()
     guard: GuardedBus = _NoGuard()  # type: ignore[assignment]  # set in __init__
     send_time = 0.0  # s inside bus.send since cycle_begin() (CycleStats.sending)
+    ahead_time = 0.0  # s of this cycle's work done ahead of its deadline (CycleStats.ahead)
 
     def __init__(self, bus: can.BusABC, recorder: RunRecorder, rx_names: list[str],
                  heartbeat_name: str, emcy_name: str, mode: str, heartbeat_period: float,
@@ -154,6 +161,41 @@ class BusNode:
         fid = self._fids[name]
         if self.auth is not None:
             data = self.auth.seal(fid, data)
+        return self._transmit(name, fid, data)
+
+    def prepare_values(self, name: str, *values: Any) -> PreparedFrame:
+        """The frame :meth:`send_values` would send now, encoded and sealed ahead of its
+        send: no counter (E2E, SecOC freshness) is advanced until :meth:`send_prepared`."""
+        fid = self._fids[name]
+        counter = self.proto.counter(name)
+        data = self.proto.encode_at(name, counter, *values)
+        fv = -1
+        if self.auth is not None:
+            fv = self.auth.next_fv(fid)
+            data = self.auth.seal_at(fid, data, fv)
+        return name, fid, data, counter, fv, self.session
+
+    def send_prepared(self, frames: tuple[PreparedFrame, ...]) -> bool | None:
+        """Send frames of :meth:`prepare_values`, advancing their counters as
+        :meth:`send_values` does; None, and nothing sent, when any of them is stale (a
+        counter moved or the session changed since it was prepared: prepare them again).
+        Else as :meth:`send_values`: False when a send failed (counted, reported)."""
+        proto, auth = self.proto, self.auth
+        for name, fid, _data, counter, fv, session in frames:
+            if (proto.counter(name) != counter or session != self.session
+                    or (auth is not None and auth.next_fv(fid) != fv)):
+                return None
+        ok = True
+        for name, fid, data, _counter, _fv, _session in frames:
+            proto.advance(name)
+            if auth is not None:
+                auth.advance(fid)
+            ok = self._transmit(name, fid, data) and ok
+        return ok
+
+    def _transmit(self, name: str, fid: int, data: bytes) -> bool:
+        """Send one encoded (and sealed) frame, record it; a bus error is counted and
+        reported, never raised."""
         ts = time.time()
         t_send = time.perf_counter()
         error: BaseException | None = None
@@ -183,13 +225,15 @@ class BusNode:
     def cycle_begin(self) -> float:
         """Start timing one cycle's work: returns its start (monotonic s)."""
         self.send_time = 0.0
+        self.ahead_time = 0.0
         return time.monotonic()
 
     def cycle_end(self, late: float, t0: float) -> float:
         """Record the cycle begun at ``t0`` (its lateness, compute and, of that, the time
-        inside bus.send); returns its compute time, s."""
+        inside bus.send; the time its work took ahead of the deadline, if any was prepared);
+        returns its compute time, s."""
         compute = time.monotonic() - t0
-        self.stats.add(late, compute, self.send_time)
+        self.stats.add(late, compute, self.send_time, self.ahead_time)
         return compute
 
     def signal_order(self, name: str, expected: tuple[str, ...]) -> None:

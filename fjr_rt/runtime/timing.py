@@ -58,6 +58,7 @@ class CycleStats:
     lateness: np.ndarray = field(init=False)
     compute: np.ndarray = field(init=False)
     sending: np.ndarray = field(init=False)  # of compute: the time inside bus.send calls
+    ahead: np.ndarray = field(init=False)  # not in compute: the cycle's work done before its deadline
     # newest round trips only: a list grew by one float per cycle (~2 MB/min at 1 kHz, soak)
     rtt: deque[float] = field(default_factory=lambda: deque(maxlen=RTT_SAMPLES))
     n: int = 0
@@ -69,15 +70,18 @@ class CycleStats:
         self.lateness = np.zeros(self.capacity)
         self.compute = np.zeros(self.capacity)
         self.sending = np.zeros(self.capacity)
+        self.ahead = np.zeros(self.capacity)
 
-    def add(self, lateness: float, compute: float, sending: float = 0.0) -> None:
-        """One cycle: how late it woke, how long its work took (s), and how much of that
-        work was spent inside the interface's send calls (the kernel and python-can's
-        packing: the transport's share, which the node's own code cannot shorten)."""
+    def add(self, lateness: float, compute: float, sending: float = 0.0, ahead: float = 0.0) -> None:
+        """One cycle: how late it woke, how long its work took (s), how much of that work
+        was spent inside the interface's send calls (the kernel and python-can's packing:
+        the transport's share, which the node's own code cannot shorten), and how long the
+        part of its work prepared before its deadline took (0: none was)."""
         i = self.n % self.capacity
         self.lateness[i] = lateness
         self.compute[i] = compute
         self.sending[i] = sending
+        self.ahead[i] = ahead
         self.n += 1
 
     def summary(self) -> dict:
@@ -86,11 +90,11 @@ class CycleStats:
         def q(a: np.ndarray) -> dict:
             if m == 0:
                 return {"median_us": None, "p99_us": None, "max_us": None}
-            a = a[:m] * 1e6
-            return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
-                    "max_us": float(a.max())}
+            return _quantiles(a[:m])
 
         rtt = np.array(self.rtt) * 1e6
+        ahead = self.ahead[:m]
+        used = ahead > 0
         return {
             "cycles": self.n,
             # lock-step cycles have no deadline: no period error to report
@@ -99,11 +103,21 @@ class CycleStats:
             # of compute: inside bus.send (transport), and the rest (the node's own work)
             "compute_sending": q(self.sending),
             "compute_own": q(self.compute - self.sending),
+            # work done before the deadline (the emulator's step, prepared when its command
+            # arrived), and the cycle's whole work: compute plus that
+            "prepared_ahead": {"cycles": int(used.sum()),
+                               **(_quantiles(ahead[used]) if used.any() else {})},
+            "compute_with_ahead": q(self.compute + self.ahead),
             "overruns": self.overruns,
             "skipped_periods": self.skipped,
             "round_trip": ({"median_us": float(np.median(rtt)), "p99_us": float(np.percentile(rtt, 99)),
                             "max_us": float(rtt.max()), "samples": int(rtt.size)} if rtt.size else None),
         }
+
+
+def _quantiles(a: np.ndarray) -> dict:
+    a = a * 1e6
+    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
 
 
 def format_timing(name: str, s: dict) -> str:
