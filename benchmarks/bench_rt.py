@@ -13,8 +13,9 @@ ratio (target p99 ratio <= 2), and compute per cycle p50 / p99 / p99.9 of the co
 (trace.csv) and median / p99 of the emulator (summary.json). The figures are reported,
 never asserted; the load average is printed with them (the machine may be shared).
 
-The emulator's line splits its compute into the deadline's work and the step prepared ahead
-when its command arrived (``bus.emulator_ahead``, the default; ``--no-ahead`` turns it off).
+Compute is the deadline's work; what each node prepared ahead when its input arrived (the
+controller's step on a complete feedback set, the emulator's on a command: ``bus.prepare_ahead``,
+the default; ``--no-ahead`` turns it off) is printed beside it, and the sum.
 After the pair and cyclictest, a fixed piece of pure-Python work, calibrated (once per ms) to
 the emulator's median compute, runs once per ms for as long in a SCHED_FIFO process that holds
 /dev/cpu_dma_latency at 0 as the nodes do: its p99 is the host's spread on work of that size,
@@ -48,6 +49,17 @@ def load() -> str:
 
 def pct(a: np.ndarray) -> tuple[float, float, float]:
     return tuple(float(np.percentile(a, q)) for q in (50, 99, 99.9))
+
+
+def cpuidle() -> str:
+    """The host's cpuidle driver and governor: where one runs, the nodes' /dev/cpu_dma_latency
+    request of 0 µs keeps the CPUs polling instead of halting between cycles."""
+    base = Path("/sys/devices/system/cpu/cpuidle")
+    try:
+        return (f"cpuidle {(base / 'current_driver').read_text().strip()} / "
+                f"{(base / 'current_governor_ro').read_text().strip()}")
+    except OSError:
+        return "no cpuidle driver (cpu_dma_latency has no effect: the CPUs halt when idle)"
 
 
 def cyclictest(duration: float) -> tuple[float, float, float, float] | None:
@@ -244,7 +256,7 @@ def main(argv=None) -> int:
     ap.add_argument("--idle-poll", action="store_true",
                     help="keep the CPUs from halting (configs/bus/idle_poll.yaml), for the pair and the floor")
     ap.add_argument("--no-ahead", action="store_true",
-                    help="the emulator computes each step at its deadline (bus.emulator_ahead: false)")
+                    help="each node computes its cycle at the deadline (bus.prepare_ahead: false)")
     ap.add_argument("--no-cyclictest", action="store_true")
     ap.add_argument("--no-fixed-work", action="store_true", help="no fixed-work floor after the pair")
     ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
@@ -258,7 +270,7 @@ def main(argv=None) -> int:
 
     hil = Path(sys.executable).with_name("fjr-hil")
     print(f"bench_rt: {os.cpu_count()} CPUs, case {args.case}, {args.duration:g} s real time, "
-          f"load average {load()}")
+          f"load average {load()}, {cpuidle()}")
     with tempfile.TemporaryDirectory(prefix="fjr-bench-rt-") as tmp:
         out = Path(args.keep) if args.keep else Path(tmp) / "run"
         cmd = [str(hil), "--case", str(args.case), "--mode", "realtime", "--duration",
@@ -269,7 +281,7 @@ def main(argv=None) -> int:
             cmd += ["--config", str(IDLE_POLL_CONFIG)]
         if args.no_ahead:
             overlay = Path(tmp) / "no_ahead.yaml"
-            overlay.write_text("bus:\n  emulator_ahead: false\n")
+            overlay.write_text("bus:\n  prepare_ahead: false\n")
             cmd += ["--config", str(overlay)]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 10 + 300)
         if proc.returncode != 0:
@@ -292,11 +304,14 @@ def main(argv=None) -> int:
         print(f"emulator   compute       p50 {ec.get('median_us', float('nan')):8.1f}  p99 "
               f"{ec.get('p99_us', float('nan')):8.1f}  max {ec.get('max_us', float('nan')):8.1f} us "
               f"(target p99 <= 150 us)")
-        ahead, whole = esum["timing"].get("prepared_ahead") or {}, esum["timing"].get("compute_with_ahead") or {}
+    # the work prepared ahead (bus.prepare_ahead): when the input arrived, not in compute
+    for role, summ, when in (("controller", csum, "feedback set"), ("emulator", esum, "command")):
+        t = summ["timing"]
+        ahead, whole = t.get("prepared_ahead") or {}, t.get("compute_with_ahead") or {}
         if ahead.get("cycles"):
-            print(f"  emulator steps prepared ahead {ahead['cycles']} of {esum['timing']['cycles']}: that work "
-                  f"p50 {ahead['median_us']:7.1f}  p99 {ahead['p99_us']:7.1f} us (when the command arrived); "
-                  f"compute + it p50 {whole['median_us']:7.1f}  p99 {whole['p99_us']:7.1f} us")
+            print(f"  {role:<10} cycles prepared ahead {ahead['cycles']} of {t['cycles']}: that work p50 "
+                  f"{ahead['median_us']:6.1f}  p99 {ahead['p99_us']:6.1f} us (when the {when} arrived); "
+                  f"compute + it p50 {whole['median_us']:6.1f}  p99 {whole['p99_us']:6.1f} us")
     # where compute goes: inside the interface's send calls (kernel + python-can packing, per
     # cycle) and the rest, the node's own work
     for role, summ in (("controller", csum), ("emulator", esum)):

@@ -84,7 +84,7 @@ bus:                       # fjr-controller and fjr-emulator (fjr_rt/runtime/opt
   session_timeout: 1.0     # s without a frame of the bound session before the emulator releases it; range (0, 3600]
   max_delta_counter: 2     # E2E: largest accepted counter gap; range [1, 14]
   emulator_step: 0.0       # s, real-time emulator step (0 = the control period, else >= ts/1000); range [0, 1]
-  emulator_ahead: true     # real-time emulator: compute the step and its feedback frames when the command arrives; the deadline only sends them
+  prepare_ahead: true      # real time: a cycle's work is done when its input arrives (controller: a feedback set; emulator: a command); the deadline sends it if its inputs are unchanged
   on_drive_fault: fault    # fault | reenable
   on_foreign_sender: log   # a frame with one of this process's own IDs that it did not send: log | fault
   rt_priority: 50          # SCHED_FIFO priority in real-time mode; range [1, 99]

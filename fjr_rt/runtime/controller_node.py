@@ -104,6 +104,15 @@ class ControllerNode(BusNode):
         self.reenable_pending = False
         self._next_reenable = 0  # first cycle a drive re-enable may be tried again
         self._sync_time = -math.inf
+        # real time: the next cycle's step computed ahead, when its feedback set completed
+        self._next_k: int | None = None  # the next cycle's index while operational (prepare_ahead)
+        self._deadline = math.inf  # its deadline (monotonic s)
+        self._prepared: tuple | None = None
+        self._st_next = initial_state()
+        self._u_next = np.zeros(2)
+        self._u_bus_next = np.zeros(2)
+        self._diag_next = np.zeros((2, N_DIAG))
+        self._theta_d_next = np.zeros(2)
         ix = self.index
         self._i_enc = (ix[FB_ENC1]["theta1"], ix[FB_ENC1]["theta_m1"], ix[FB_ENC2]["theta2"], ix[FB_ENC2]["theta_m2"])
         d = ix[FB_DRIVE]
@@ -156,6 +165,8 @@ class ControllerNode(BusNode):
             if sent == sent:
                 self.stats.rtt.append(self.fb_arrival - sent)  # to the frame's arrival
                 self._cmd_sent_at[self.fb_echo] = math.nan
+            if self._next_k is not None and now() < self._deadline:
+                self._prepare_control(self._next_k)
         elif name == FB_ENC1 or name == FB_ENC2:
             a, b, c, d = self._i_enc
             self._enc[name] = (values[a], values[b]) if name == FB_ENC1 else (values[c], values[d])
@@ -230,22 +241,56 @@ class ControllerNode(BusNode):
             self.fault("feedback_timeout", detail=k, why=why)
 
     # -- control -------------------------------------------------------------------
+    def _prepare_control(self, k: int) -> None:
+        """Cycle k's controller step and command frame, computed now that its feedback set is
+        complete (before the deadline), into spare arrays. The cycle at the deadline takes them
+        only if its inputs are still the same then (cycle k, this feedback set, no drive
+        re-enable pending); else it computes the step itself. Same functions, same inputs:
+        the same state, command and frame, bit for bit, as the cycle would compute."""
+        t0 = time.perf_counter()
+        t = k * self.ts
+        th = self._theta_d_next
+        th[0] = trajectory(t, self.amp[0], self.half_period)
+        th[1] = trajectory(t, self.amp[1], self.half_period)
+        self._st_next[:] = self.st
+        controller_step_inplace(self.kind, self._st_next, self.theta, self.theta_m, self.ia, th,
+                                self.cp, self._u_next, self._diag_next)
+        command_on_bus(self._u_next, self.q, self.quant, self._u_bus_next)
+        frame = None
+        if k < self.steps:
+            u1, u2 = self._u_bus_next.tolist()
+            frame = (self.prepare_values(CMD, 0.0, 0.0, 0, 0, k % SEQ_MOD) if self.reenable_pending
+                     else self.prepare_values(CMD, u1, u2, 1, 1, k % SEQ_MOD))
+        self._prepared = ((k, self.fb_sets, self.reenable_pending), frame, time.perf_counter() - t0)
+
     def control(self, k: int, late: float, fb_age: float) -> None:
         """Cycle k: controller step on the newest feedback, command on the bus, trace row."""
         t0 = self.cycle_begin()
         t = k * self.ts
-        self.theta_d[0] = trajectory(t, self.amp[0], self.half_period)
-        self.theta_d[1] = trajectory(t, self.amp[1], self.half_period)
-        controller_step_inplace(self.kind, self.st, self.theta, self.theta_m, self.ia, self.theta_d,
-                                self.cp, self.u, self.diag)
+        prepared, self._prepared = self._prepared, None
+        frame = None
+        if prepared is not None and prepared[0] == (k, self.fb_sets, self.reenable_pending):
+            _key, frame, self.ahead_time = prepared  # computed when the feedback set completed
+            self.theta_d[:] = self._theta_d_next
+            self.st[:] = self._st_next
+            self.u[:] = self._u_next
+            self.diag[:] = self._diag_next
+        else:
+            self.theta_d[0] = trajectory(t, self.amp[0], self.half_period)
+            self.theta_d[1] = trajectory(t, self.amp[1], self.half_period)
+            controller_step_inplace(self.kind, self.st, self.theta, self.theta_m, self.ia, self.theta_d,
+                                    self.cp, self.u, self.diag)
         if not (math.isfinite(self.u[0]) and math.isfinite(self.u[1])
                 and math.isfinite(self.diag[0, D_THETA_MD]) and math.isfinite(self.diag[1, D_THETA_MD])):
             # the offline loop's divergence rule: never a NaN (or a silent 0 V) on the bus
             self.fault("envelope_exceeded", detail=k, why=f"non-finite controller output at cycle {k}")
             return
-        command_on_bus(self.u, self.q, self.quant, self.u_bus)
+        if frame is not None:
+            self.u_bus[:] = self._u_bus_next
+        else:
+            command_on_bus(self.u, self.q, self.quant, self.u_bus)
         if k < self.steps:
-            self._send_command(k)
+            self._send_command(k, frame)
         compute = self.cycle_end(late, t0)
         st = self.st
         n1 = theta_norm(st, 0)
@@ -261,12 +306,15 @@ class ControllerNode(BusNode):
                       fb_age, late * 1e6, compute * 1e6))
         self.cycles_done += 1
 
-    def _send_command(self, k: int) -> None:
+    def _send_command(self, k: int, frame=None) -> None:
+        """Cycle k's command (``frame``: as prepared ahead, sent unless stale)."""
         seq = k % SEQ_MOD
         enable = 0 if self.reenable_pending else 1
         if self.reenable_pending:
             self.reenable_pending = False
         self._cmd_sent_at[seq] = now()
+        if frame is not None and self.send_prepared((frame,)) is not None:
+            return
         if enable:
             u1, u2 = self.u_bus.tolist()
             self.send_values(CMD, u1, u2, 1, 1, seq)
@@ -403,6 +451,8 @@ class ControllerNode(BusNode):
         fb_seen = self.fb_sets
         k = 0
         while k <= self.steps:
+            if self.opts.prepare_ahead:
+                self._next_k, self._deadline = k, grid.deadline
             self.pump(grid.deadline)  # sleep in recv until the deadline, handling frames
             t_wake = now()
             late = t_wake - grid.deadline
@@ -438,6 +488,8 @@ class ControllerNode(BusNode):
             if k < ALIGN_AFTER <= k + 1 + skipped:
                 self._align(grid, offsets, k)
             k += 1 + skipped
+        self._next_k = None
+        self._prepared = None
 
     def _align(self, grid: Deadlines, offsets: list[float], k: int) -> None:
         """Move the deadlines once so that the feedback arrives half a period before each.

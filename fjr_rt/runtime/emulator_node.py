@@ -367,7 +367,7 @@ class EmulatorNode(BusNode):
         t_start = now()
         grid = Deadlines(h, t_start)
         step = 0
-        if self.opts.emulator_ahead:
+        if self.opts.prepare_ahead:
             self._rt = (h, substeps, per_period)
         while not self.stop_requested and self.state != "fault":
             self._deadline = grid.deadline

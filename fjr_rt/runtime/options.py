@@ -21,7 +21,7 @@ class RuntimeOptions:
     session_timeout: float = 1.0  # s without a frame of the bound session before the emulator releases it
     max_delta_counter: int = 2  # E2E: largest accepted counter gap (frames lost in between)
     emulator_step: float = 0.0  # s, real-time emulator step (0 = the control period)
-    emulator_ahead: bool = True  # real-time emulator: compute a step and its feedback when its command arrives
+    prepare_ahead: bool = True  # real time: a cycle's work done when its input arrives (controller: feedback, emulator: command)
     on_drive_fault: str = "fault"  # controller policy on a drive fault: fault | reenable
     on_foreign_sender: str = "log"  # a frame with one of our IDs we did not send: log | fault
     rt_priority: int = 50  # SCHED_FIFO priority asked for in real-time mode

@@ -1,8 +1,8 @@
-"""The real-time emulator's step prepared ahead (EmulatorNode._prepare_step): computed when its
-command arrives, sent at the deadline only when the step's inputs are unchanged, and then the
-very state and frames the cycle computes itself, bit for bit. Two nodes in this process, fed
-the same frames: one prepares ahead, the other (bus.emulator_ahead off) computes each step at
-its deadline."""
+"""Real-time work prepared ahead (bus.prepare_ahead): the emulator's step when its command
+arrives (EmulatorNode._prepare_step), the controller's step when its feedback set completes
+(ControllerNode._prepare_control). Sent at the deadline only when the inputs are unchanged,
+and then the very state and frames the cycle computes itself, bit for bit. Two nodes of a role
+in this process, fed the same frames: one prepares ahead, the other computes at its deadline."""
 from __future__ import annotations
 
 import itertools
@@ -11,9 +11,12 @@ import can
 import numpy as np
 import pytest
 
+from fjr_rt.controller import initial_state
 from fjr_rt.config import load_config
 from fjr_rt.protocol import CMD, FB_DRIVE, FB_ENC1, FB_ENC2, NO_SEQ
 from fjr_rt.protocol.e2e import session_crc_seed
+from fjr_rt.runtime.controller_node import TRACE_COLUMNS as CONTROLLER_COLUMNS
+from fjr_rt.runtime.controller_node import ControllerNode
 from fjr_rt.runtime.emulator_node import TRACE_COLUMNS, EmulatorNode
 from fjr_rt.runtime.options import runtime_options
 from fjr_rt.runtime.recorder import RunRecorder
@@ -164,3 +167,92 @@ def test_the_drive_frame_of_a_disabled_drive_carries_no_sequence(pair):
     decode = codec.with_seed(session_crc_seed(codec.data_id, 0x0BADF00D, a.nonce))[1]
     err, _c, values = decode(a.sent_frames[-1][1][:8])
     assert err == 0 and values[codec.signal_names.index("cmd_seq_echo")] == NO_SEQ
+
+
+# -- the controller ---------------------------------------------------------------------
+def _controller(tmp_path, name: str, auth: bool) -> ControllerNode:
+    cfg = load_config(case=1)
+    bus = can.Bus(interface="virtual", channel=f"ahead-{next(_channels)}", receive_own_messages=False)
+    rec = RunRecorder(tmp_path / name, CONTROLLER_COLUMNS, writer_thread=False)
+    node = ControllerNode(bus, rec, cfg, runtime_options(cfg), "realtime", duration=1.0)
+    node.nonce = 0x0BADF00D
+    if auth:
+        node.enable_auth(KEY)
+    node.bind_session(node.nonce, 0x1234ABCD)
+    node.sent_frames = []
+    node.rows = []
+
+    def transmit(name, fid, data):
+        node.sent_frames.append((name, bytes(data)))
+        return True
+
+    node._transmit = transmit
+    node.rec.row = lambda values: node.rows.append(tuple(values[:2]) + tuple(values[3:-3]))  # not the times
+    node._deadline = float("inf")
+    return node
+
+
+@pytest.fixture(params=[False, True], ids=["e2e", "authenticated"])
+def controllers(request, tmp_path):
+    a = _controller(tmp_path, "ahead", request.param)
+    b = _controller(tmp_path, "inline", request.param)
+    yield a, b
+    for n in (a, b):
+        n.rec.close()
+        n.bus.shutdown()
+
+
+def _feedback_set(node: ControllerNode, k: int, theta, theta_m, ia, seq: int, fault: int = 0) -> None:
+    for name, vals in ((FB_ENC1, (theta[0], theta_m[0])), (FB_ENC2, (theta[1], theta_m[1])),
+                       (FB_DRIVE, (ia[0], ia[1], 1, 0, fault, 1, 0, fault, seq))):
+        node.handle(name, vals, 0.0)
+
+
+def _same_controller(a: ControllerNode, b: ControllerNode) -> None:
+    for attr in ("st", "u", "u_bus", "diag", "theta_d"):
+        assert getattr(a, attr).tobytes() == getattr(b, attr).tobytes(), attr
+    assert a.sent_frames == b.sent_frames
+    assert a.rows == b.rows
+
+
+def test_a_prepared_controller_step_is_the_step_the_cycle_computes(controllers):
+    a, b = controllers
+    rng = np.random.default_rng(11)
+    for k in range(60):
+        theta, theta_m = rng.uniform(-0.5, 1.5, 2), rng.uniform(-0.5, 1.5, 2)
+        ia = rng.uniform(-3, 3, 2)
+        a._next_k = k  # as _run_realtime sets it before each deadline
+        for n in (a, b):
+            _feedback_set(n, k, theta, theta_m, ia, (k - 1) % 16384 if k else NO_SEQ)
+        assert a._prepared is not None and b._prepared is None
+        for n in (a, b):
+            n.control(k, 0.0, 0.0)
+        assert a.ahead_time > 0.0 and b.ahead_time == 0.0
+        _same_controller(a, b)
+    assert len(a.sent_frames) == 60 and np.any(a.st != initial_state())
+
+
+def test_a_controller_step_whose_inputs_changed_is_computed_at_its_deadline(controllers):
+    """A newer feedback set (prepared again), a re-enable decided at the deadline, a stale
+    command counter: each time the same command as the node that prepares nothing."""
+    a, b = controllers
+    a._next_k = 0
+    for n in (a, b):
+        _feedback_set(n, 0, (0.1, 0.2), (0.1, 0.2), (0.0, 0.0), NO_SEQ)
+        _feedback_set(n, 0, (0.2, 0.3), (0.2, 0.3), (0.5, 0.5), NO_SEQ)
+        n.control(0, 0.0, 0.0)
+    assert a.ahead_time > 0.0
+    _same_controller(a, b)
+    a._next_k = 1
+    for n in (a, b):
+        _feedback_set(n, 1, (0.3, 0.3), (0.3, 0.3), (0.1, 0.1), 0)
+        n.reenable_pending = True  # the deadline's drive-fault branch, after the preparation
+        n.control(1, 0.0, 0.0)
+    assert a.ahead_time == 0.0
+    _same_controller(a, b)
+    a._next_k = 2
+    for n in (a, b):
+        _feedback_set(n, 2, (0.4, 0.3), (0.4, 0.3), (0.1, 0.2), 1)
+        n.send_values(CMD, 0.0, 0.0, 0, 0, NO_SEQ)  # another command after the preparation
+        n.control(2, 0.0, 0.0)
+    _same_controller(a, b)
