@@ -62,6 +62,18 @@ def cpuidle() -> str:
         return "no cpuidle driver (cpu_dma_latency has no effect: the CPUs halt when idle)"
 
 
+def idle_entries() -> dict[str, int]:
+    """Entries into each cpuidle state (name -> count, summed over the CPUs) since boot."""
+    out: dict[str, int] = {}
+    for state in sorted(Path("/sys/devices/system/cpu").glob("cpu[0-9]*/cpuidle/state[0-9]*")):
+        try:
+            name = (state / "name").read_text().strip()
+            out[name] = out.get(name, 0) + int((state / "usage").read_text())
+        except (OSError, ValueError):
+            pass
+    return out
+
+
 def cyclictest(duration: float) -> tuple[float, float, float, float] | None:
     """(p50, p99, p99.9, max) in us of a 1 kHz cyclictest of ``duration`` s, or None."""
     exe = shutil.which("cyclictest")
@@ -283,7 +295,9 @@ def main(argv=None) -> int:
             overlay = Path(tmp) / "no_ahead.yaml"
             overlay.write_text("bus:\n  prepare_ahead: false\n")
             cmd += ["--config", str(overlay)]
+        idle0 = idle_entries()
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 10 + 300)
+        idle1 = idle_entries()
         if proc.returncode != 0:
             print(f"fjr-hil failed ({proc.returncode}): {proc.stderr.strip()[-400:]}")
             return 1
@@ -293,6 +307,9 @@ def main(argv=None) -> int:
         esum = json.loads((out / "emulator" / "summary.json").read_text())
         csum = json.loads((out / "controller" / "summary.json").read_text())
     print(f"  load average after the pair {load()}")
+    if idle1:  # did the CPUs halt? (the pair's start and end, without its request, included)
+        print("  cpuidle entries during the pair (all CPUs): "
+              + ", ".join(f"{k} {idle1[k] - idle0.get(k, 0)}" for k in idle1))
     l50, l99, l999 = pct(late)
     c50, c99, c999 = pct(comp)
     print(f"controller period error  p50 {l50:8.1f}  p99 {l99:8.1f}  p99.9 {l999:8.1f}  max "
@@ -322,7 +339,7 @@ def main(argv=None) -> int:
                   f"own work p50 {own['median_us']:7.1f}  p99 {own['p99_us']:7.1f} us, "
                   f"{summ['frames_sent_total'] / t['cycles']:.2f} frames sent per cycle")
     if not args.no_cyclictest:
-        floors = [("", False)] if not args.idle_poll else [(" (idle pollers)", True), (" (CPUs may halt)", False)]
+        floors = [("", False)] if not args.idle_poll else [(" (idle pollers)", True), (" (no pollers)", False)]
         for i, (label, poll) in enumerate(floors):
             from fjr_rt.runtime.idle import IdlePollers
 

@@ -9,13 +9,18 @@ standard ones of real-time Linux:
 
 * ``/dev/cpu_dma_latency``: holding it open with 0 written tells the cpuidle governor to
   use no idle state with an exit latency above 0 us (what ``cyclictest`` does by default).
-  Effective wherever a cpuidle driver runs; a no-op on a guest without one (the halt is
-  then the architecture's default idle).
+  Effective wherever a cpuidle driver runs (e.g. ``haltpoll`` on a KVM guest: its POLL
+  state then replaces the halt, and a CPU polling in the kernel is woken without an
+  interrupt); a no-op on a guest without one (the halt is then the architecture's default
+  idle).
 * idle pollers (``bus.idle_poll``, off by default): one ``SCHED_IDLE`` busy loop per CPU the
   node may run on, which the scheduler runs only when nothing else wants that CPU. The CPU
   never halts (the user-space twin of the kernel's ``idle=poll``); a timer or frame that
   wakes the real-time thread preempts the poller at once. It costs each CPU's idle time:
-  100 % load and the power that goes with it, for as long as the node runs.
+  100 % load and the power that goes with it, for as long as the node runs. For a host
+  without a cpuidle driver only: where the kernel polls (above), a CPU running a poller
+  must be sent an interrupt to wake the other node, and the pair ran slower with them
+  (docs/performance.md, "Work prepared ahead").
 """
 
 from __future__ import annotations
