@@ -122,8 +122,13 @@ def test_malformed_datagrams_are_rejected_and_the_pair_runs_on(procs, tmp_path):
 
 
 def test_foreign_id_flood_keeps_memory_and_summary_bounded(procs, tmp_path):
-    """Main-suite version (5 s, in-run reference); the 30 s flood against an unflooded run
-    is a row of the reliability suite (python -m fjr_rt.reliability --only hostile)."""
+    """Main-suite version (two 5 s floods, in-run reference); the 30 s flood against an
+    unflooded run is a row of the reliability suite (python -m fjr_rt.reliability --only hostile).
+
+    Bounded means: the first flood may take the heap to its working size (with mlockall every
+    new allocator arena is resident at once; 0.1-4.4 MB here, once 6.9 MB on a fresh clone whose
+    kernels compiled in the process), under 16 MB; the second, as long, must add less than 5 MB
+    (0.01-2 MB here): a leak of 6 bytes per frame of its ~800 000 would show."""
     # watchdogs and session timeout out of reach: on a loaded machine a flood at the highest
     # rate starves both processes for seconds (a fail-safe then is right, but this test
     # measures memory, which needs them alive); stopped by SIGTERM after the flood
@@ -131,11 +136,17 @@ def test_foreign_id_flood_keeps_memory_and_summary_bounded(procs, tmp_path):
     bus, emu, ctl = _pair(procs, tmp_path, duration=120.0, ctl_bus={**patient, "on_drive_fault": "reenable"},
                           emu_bus=patient)
     time.sleep(1.0)
+
+    def flood() -> dict:
+        fl = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "flood", "--channel", bus.channel,
+                             "--port", str(bus.port), "--ids", "ext", "--rate", "0", "--duration", "5"],
+                            capture_output=True, text=True, timeout=scaled(60), cwd=REPO)
+        return json.loads(fl.stdout)
+
     before = {p.role: _rss_kb(p.popen.pid) for p in (ctl, emu)}
-    fl = subprocess.run([sys.executable, "-m", "fjr_rt.hostile", "flood", "--channel", bus.channel,
-                         "--port", str(bus.port), "--ids", "ext", "--rate", "0", "--duration", "5"],
-                        capture_output=True, text=True, timeout=scaled(60), cwd=REPO)
-    res = json.loads(fl.stdout)
+    res = flood()
+    mid = {p.role: _rss_kb(p.popen.pid) for p in (ctl, emu)}
+    res2 = flood()
     after = {p.role: _rss_kb(p.popen.pid) for p in (ctl, emu)}
     assert ctl.alive() and emu.alive(), ctl.stderr() + emu.stderr()
     ctl.signal(signal.SIGTERM)
@@ -150,8 +161,9 @@ def test_foreign_id_flood_keeps_memory_and_summary_bounded(procs, tmp_path):
         assert iface["early_filter"] == "udp datagram ID before decode"
         assert size < 64 * 1024, size
         assert set(s["frames_received"]["by_id"]) <= {f"{i:#05x}" for i in PROTO.by_id} | {"foreign"}
-        assert after[p.role] - before[p.role] < 5 * 1024, (p.role, before, after, res)
-    print(f"flood {res}; RSS kB before/after {before} / {after}")
+        assert after[p.role] - before[p.role] < 16 * 1024, (p.role, before, mid, after, res, res2)
+        assert after[p.role] - mid[p.role] < 5 * 1024, (p.role, before, mid, after, res, res2)
+    print(f"floods {res} {res2}; RSS kB before/between/after {before} / {mid} / {after}")
 
 
 def _rogue(bus, frame: str, count: int) -> dict:
