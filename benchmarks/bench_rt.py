@@ -5,7 +5,7 @@ rt-tests) is installed, a cyclictest of the same length in the same run: the hos
     .venv/bin/python benchmarks/bench_rt.py [--duration 20] [--case 1] [--config bus.yaml]
                                             [--idle-poll] [--no-ahead] [--no-cyclictest]
                                             [--no-fixed-work] [--keep DIR]
-                                            [--pieces | --pieces-only]
+                                            [--pieces | --pieces-only | --cpuidle-only]
 
 Prints the controller's period error p50 / p99 / p99.9 (from its trace.csv, one sample per
 cycle) beside cyclictest's (from its latency histogram, 1 kHz like the controller), their
@@ -72,6 +72,36 @@ def idle_entries() -> dict[str, int]:
         except (OSError, ValueError):
             pass
     return out
+
+
+def cpuidle_check(seconds: float = 3.0) -> None:
+    """Does the latency request keep the CPUs from halting? Entries into each cpuidle state per
+    CPU over ``seconds`` idle, then over as long with /dev/cpu_dma_latency held at 0 as the
+    nodes hold it (fjr_rt.runtime.idle.CpuDmaLatency)."""
+    import time
+
+    from fjr_rt.runtime.idle import CpuDmaLatency
+
+    def per_cpu() -> dict[tuple[str, str], int]:
+        out = {}
+        for state in sorted(Path("/sys/devices/system/cpu").glob("cpu[0-9]*/cpuidle/state[0-9]*")):
+            try:
+                out[(state.parent.parent.name, (state / "name").read_text().strip())] = int((state / "usage").read_text())
+            except (OSError, ValueError):
+                pass
+        return out
+
+    print(f"cpuidle check: {cpuidle()}")
+    for label, hold in (("idle", False), ("cpu_dma_latency 0 held", True)):
+        held = CpuDmaLatency(0) if hold else None
+        a = per_cpu()
+        time.sleep(seconds)
+        b = per_cpu()
+        if held is not None:
+            print(f"  request: {held.granted}")
+            held.close()
+        print(f"  {label:<24} {seconds:g} s: " + (", ".join(f"{cpu} {name} {b[(cpu, name)] - a.get((cpu, name), 0)}"
+                                                         for cpu, name in b) or "no cpuidle states"))
 
 
 def cyclictest(duration: float) -> tuple[float, float, float, float] | None:
@@ -275,9 +305,14 @@ def main(argv=None) -> int:
     ap.add_argument("--pieces", action="store_true",
                     help="also time the cycle's pieces alone: back to back, once per ms, once per ms with idle pollers")
     ap.add_argument("--pieces-only", action="store_true", help="only time the cycle's pieces (no pair)")
+    ap.add_argument("--cpuidle-only", action="store_true",
+                    help="only count the cpuidle entries per CPU, idle and with cpu_dma_latency held at 0 (no pair)")
     args = ap.parse_args(argv)
     if args.pieces_only:
         cycle_pieces()
+        return 0
+    if args.cpuidle_only:
+        cpuidle_check()
         return 0
 
     hil = Path(sys.executable).with_name("fjr-hil")
