@@ -62,15 +62,22 @@ def cpuidle() -> str:
         return "no cpuidle driver (cpu_dma_latency has no effect: the CPUs halt when idle)"
 
 
+def idle_counts() -> dict[tuple[str, str], int]:
+    """Entries into each cpuidle state since boot: (CPU, state name) -> count."""
+    out = {}
+    for state in sorted(Path("/sys/devices/system/cpu").glob("cpu[0-9]*/cpuidle/state[0-9]*")):
+        try:
+            out[(state.parent.parent.name, (state / "name").read_text().strip())] = int((state / "usage").read_text())
+        except (OSError, ValueError):
+            pass
+    return out
+
+
 def idle_entries() -> dict[str, int]:
     """Entries into each cpuidle state (name -> count, summed over the CPUs) since boot."""
     out: dict[str, int] = {}
-    for state in sorted(Path("/sys/devices/system/cpu").glob("cpu[0-9]*/cpuidle/state[0-9]*")):
-        try:
-            name = (state / "name").read_text().strip()
-            out[name] = out.get(name, 0) + int((state / "usage").read_text())
-        except (OSError, ValueError):
-            pass
+    for (_cpu, name), n in idle_counts().items():
+        out[name] = out.get(name, 0) + n
     return out
 
 
@@ -82,21 +89,12 @@ def cpuidle_check(seconds: float = 3.0) -> None:
 
     from fjr_rt.runtime.idle import CpuDmaLatency
 
-    def per_cpu() -> dict[tuple[str, str], int]:
-        out = {}
-        for state in sorted(Path("/sys/devices/system/cpu").glob("cpu[0-9]*/cpuidle/state[0-9]*")):
-            try:
-                out[(state.parent.parent.name, (state / "name").read_text().strip())] = int((state / "usage").read_text())
-            except (OSError, ValueError):
-                pass
-        return out
-
     print(f"cpuidle check: {cpuidle()}")
     for label, hold in (("idle", False), ("cpu_dma_latency 0 held", True)):
         held = CpuDmaLatency(0) if hold else None
-        a = per_cpu()
+        a = idle_counts()
         time.sleep(seconds)
-        b = per_cpu()
+        b = idle_counts()
         if held is not None:
             print(f"  request: {held.granted}")
             held.close()

@@ -25,26 +25,34 @@ _channels = itertools.count()
 KEY = bytes(range(32))
 
 
-def _node(tmp_path, name: str, ahead: bool, auth: bool) -> EmulatorNode:
+CONTROLLER_NONCE, EMULATOR_NONCE = 0x0BADF00D, 0x1234ABCD
+
+
+def _bound(node_class, columns, tmp_path, name: str, auth: bool, **kw):
+    """A real-time node of ``node_class`` on its own virtual bus, its session bound (the nonces
+    above), the frames it sends captured in ``node.sent_frames`` as they would go on the bus."""
     cfg = load_config(case=1)
-    opts = runtime_options(cfg)
     bus = can.Bus(interface="virtual", channel=f"ahead-{next(_channels)}", receive_own_messages=False)
-    rec = RunRecorder(tmp_path / name, TRACE_COLUMNS, writer_thread=False)
-    node = EmulatorNode(bus, rec, cfg, opts, "realtime")
-    node.nonce = 0x1234ABCD
+    rec = RunRecorder(tmp_path / name, columns, writer_thread=False)
+    node = node_class(bus, rec, cfg, runtime_options(cfg), "realtime", **kw)
+    node.nonce = EMULATOR_NONCE if node_class is EmulatorNode else CONTROLLER_NONCE
     if auth:
         node.enable_auth(KEY)
-    node.bind_session(0x0BADF00D, node.nonce)
+    node.bind_session(CONTROLLER_NONCE, EMULATOR_NONCE)
     node.sent_frames = []
 
     def transmit(name, fid, data):
         node.sent_frames.append((name, bytes(data)))
         return True
 
-    node._transmit = transmit  # the frames as they would go on the bus
-    ts, substeps = node.ts, node.substeps
-    node._rt = (ts, substeps, 1) if ahead else None  # as _run_realtime sets it while operational
+    node._transmit = transmit
     node._deadline = float("inf")
+    return node
+
+
+def _node(tmp_path, name: str, ahead: bool, auth: bool) -> EmulatorNode:
+    node = _bound(EmulatorNode, TRACE_COLUMNS, tmp_path, name, auth)
+    node._rt = (node.ts, node.substeps, 1) if ahead else None  # as _run_realtime sets it while operational
     return node
 
 
@@ -138,7 +146,7 @@ def test_a_prepared_frame_is_stale_when_its_counter_or_session_moved(pair):
     assert a._prepared is None
     for n in (a, b):
         _command(n, 1.5, 2.5, 1)
-        n.bind_session(0x0DDBA11, n.nonce)  # another session's CRC seeds and freshness
+        n.bind_session(0x0DDBA11, EMULATOR_NONCE)  # another session's CRC seeds and freshness
     step = _step(a, step)
     _step(b, step - 1)
     _same(a, b)
@@ -164,31 +172,16 @@ def test_the_drive_frame_of_a_disabled_drive_carries_no_sequence(pair):
     _step(b, step - 1)
     _same(a, b)
     codec = a.proto.codecs[FB_DRIVE]
-    decode = codec.with_seed(session_crc_seed(codec.data_id, 0x0BADF00D, a.nonce))[1]
+    decode = codec.with_seed(session_crc_seed(codec.data_id, CONTROLLER_NONCE, EMULATOR_NONCE))[1]
     err, _c, values = decode(a.sent_frames[-1][1][:8])
     assert err == 0 and values[codec.signal_names.index("cmd_seq_echo")] == NO_SEQ
 
 
 # -- the controller ---------------------------------------------------------------------
 def _controller(tmp_path, name: str, auth: bool) -> ControllerNode:
-    cfg = load_config(case=1)
-    bus = can.Bus(interface="virtual", channel=f"ahead-{next(_channels)}", receive_own_messages=False)
-    rec = RunRecorder(tmp_path / name, CONTROLLER_COLUMNS, writer_thread=False)
-    node = ControllerNode(bus, rec, cfg, runtime_options(cfg), "realtime", duration=1.0)
-    node.nonce = 0x0BADF00D
-    if auth:
-        node.enable_auth(KEY)
-    node.bind_session(node.nonce, 0x1234ABCD)
-    node.sent_frames = []
+    node = _bound(ControllerNode, CONTROLLER_COLUMNS, tmp_path, name, auth, duration=1.0)
     node.rows = []
-
-    def transmit(name, fid, data):
-        node.sent_frames.append((name, bytes(data)))
-        return True
-
-    node._transmit = transmit
     node.rec.row = lambda values: node.rows.append(tuple(values[:2]) + tuple(values[3:-3]))  # not the times
-    node._deadline = float("inf")
     return node
 
 

@@ -90,7 +90,7 @@ class Protocol:
     def next_counter(self, name: str) -> int:
         """Return the counter for the next frame of ``name`` and advance it (0..14)."""
         c = self._tx_counter[name]
-        self._tx_counter[name] = (c + 1) % COUNTER_MODULO
+        self.advance(name)
         return c
 
     def counter(self, name: str) -> int:
@@ -111,9 +111,7 @@ class Protocol:
         """Encode one frame of ``name``; CRC and rolling counter are filled in."""
         codec = self.codecs[name]
         codec.encode_dict(values, 0)  # checks the signal names
-        data = self._enc[name](*(values[n] for n in codec.signal_names), self._tx_counter[name])
-        self._tx_counter[name] = (self._tx_counter[name] + 1) % COUNTER_MODULO
-        return data
+        return self.encode_at(name, self.next_counter(name), *(values[n] for n in codec.signal_names))
 
     def encoder(self, name: str) -> Callable[..., bytes]:
         """Fast positional encoder of ``name`` sharing this Protocol's tx counter."""

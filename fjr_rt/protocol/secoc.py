@@ -138,8 +138,8 @@ class Authenticator:
 
     def seal(self, fid: int, pdu: bytes) -> bytes:
         """The 16-byte FD payload of ``pdu``: PDU | FV low 24 bits | MAC."""
-        fv = self._tx.get(fid, 0)
-        self._tx[fid] = fv + 1
+        fv = self.next_fv(fid)
+        self.advance(fid)
         return self.seal_at(fid, pdu, fv)
 
     def next_fv(self, fid: int) -> int:

@@ -261,7 +261,12 @@ class ControllerNode(BusNode):
             u1, u2 = self._u_bus_next.tolist()
             frame = (self.prepare_values(CMD, 0.0, 0.0, 0, 0, k % SEQ_MOD) if self.reenable_pending
                      else self.prepare_values(CMD, u1, u2, 1, 1, k % SEQ_MOD))
-        self._prepared = ((k, self.fb_sets, self.reenable_pending), frame, time.perf_counter() - t0)
+        self._prepared = (self._cycle_inputs(k), frame, time.perf_counter() - t0)
+
+    def _cycle_inputs(self, k: int) -> tuple[int, int, bool]:
+        """What cycle k's step and command depend on, besides the controller state (which only
+        a step changes): the cycle, the feedback set, a pending drive re-enable."""
+        return k, self.fb_sets, self.reenable_pending
 
     def control(self, k: int, late: float, fb_age: float) -> None:
         """Cycle k: controller step on the newest feedback, command on the bus, trace row."""
@@ -269,8 +274,9 @@ class ControllerNode(BusNode):
         t = k * self.ts
         prepared, self._prepared = self._prepared, None
         frame = None
-        if prepared is not None and prepared[0] == (k, self.fb_sets, self.reenable_pending):
-            _key, frame, self.ahead_time = prepared  # computed when the feedback set completed
+        ahead = prepared is not None and prepared[0] == self._cycle_inputs(k)
+        if ahead:
+            _key, frame, self.ahead_time = prepared  # type: ignore[misc]  # computed when the feedback set completed
             self.theta_d[:] = self._theta_d_next
             self.st[:] = self._st_next
             self.u[:] = self._u_next
@@ -285,7 +291,7 @@ class ControllerNode(BusNode):
             # the offline loop's divergence rule: never a NaN (or a silent 0 V) on the bus
             self.fault("envelope_exceeded", detail=k, why=f"non-finite controller output at cycle {k}")
             return
-        if frame is not None:
+        if ahead:
             self.u_bus[:] = self._u_bus_next
         else:
             command_on_bus(self.u, self.q, self.quant, self.u_bus)

@@ -287,8 +287,12 @@ class EmulatorNode(BusNode):
             enc1, enc2, drive = self._feedback(x, seq)
             frames = (self.prepare_values(FB_ENC1, *enc1), self.prepare_values(FB_ENC2, *enc2),
                       self.prepare_values(FB_DRIVE, *drive))
-        key = (self.steps_done, u1, u2, seq, self.enabled, self.latched)
-        self._prepared = (key, ok, frames, time.perf_counter() - t0)
+        self._prepared = (self._step_inputs(u1, u2, seq), ok, frames, time.perf_counter() - t0)
+
+    def _step_inputs(self, u1: float, u2: float, seq: int) -> tuple:
+        """What the next step and its feedback depend on, besides the plant state (which only
+        a step changes): the step number, the voltage, the command sequence, the drive state."""
+        return self.steps_done, u1, u2, seq, self.enabled, self.latched
 
     def record(self, step: int, t: float) -> None:
         x = self.x
@@ -415,8 +419,8 @@ class EmulatorNode(BusNode):
         self._choose_voltage()
         prepared, self._prepared = self._prepared, None
         frames = None
-        if prepared is not None and prepared[0] == (self.steps_done, *self.u_applied.tolist(), self.applied_seq,
-                                                    self.enabled, self.latched):
+        u1, u2 = self.u_applied.tolist()
+        if prepared is not None and prepared[0] == self._step_inputs(u1, u2, self.applied_seq):
             _key, ok, frames, self.ahead_time = prepared  # computed when the command arrived
             self.x[:] = self._x_next
             self.steps_done += 1

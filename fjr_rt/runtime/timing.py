@@ -92,7 +92,7 @@ class CycleStats:
                 return {"median_us": None, "p99_us": None, "max_us": None}
             return _quantiles(a[:m])
 
-        rtt = np.array(self.rtt) * 1e6
+        rtt = np.array(self.rtt)
         ahead = self.ahead[:m]
         used = ahead > 0
         return {
@@ -103,15 +103,14 @@ class CycleStats:
             # of compute: inside bus.send (transport), and the rest (the node's own work)
             "compute_sending": q(self.sending),
             "compute_own": q(self.compute - self.sending),
-            # work done before the deadline (the emulator's step, prepared when its command
-            # arrived), and the cycle's whole work: compute plus that
+            # work done before the deadline (bus.prepare_ahead: the step, prepared when its
+            # input arrived), and the cycle's whole work: compute plus that
             "prepared_ahead": {"cycles": int(used.sum()),
                                **(_quantiles(ahead[used]) if used.any() else {})},
             "compute_with_ahead": q(self.compute + self.ahead),
             "overruns": self.overruns,
             "skipped_periods": self.skipped,
-            "round_trip": ({"median_us": float(np.median(rtt)), "p99_us": float(np.percentile(rtt, 99)),
-                            "max_us": float(rtt.max()), "samples": int(rtt.size)} if rtt.size else None),
+            "round_trip": {**_quantiles(rtt), "samples": int(rtt.size)} if rtt.size else None,
         }
 
 
