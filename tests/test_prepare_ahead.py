@@ -134,6 +134,22 @@ def test_a_step_whose_inputs_changed_is_computed_at_its_deadline(pair):
     assert a.sent_frames[-1][0] == FB_DRIVE
 
 
+def test_a_command_handled_after_the_deadline_makes_the_preparation_stale(pair):
+    """A second command drained at the deadline (no preparation then) leaves the one prepared
+    from the first: the voltage and sequence in the inputs tell them apart."""
+    a, b = pair
+    for n in (a, b):
+        _command(n, 3.0, -3.0, 0)
+    assert a._prepared is not None
+    a._deadline = float("-inf")  # the deadline has passed: pump drains, nothing is prepared
+    for n in (a, b):
+        _command(n, -9.0, 9.0, 1)
+    step = _step(a, 0)
+    assert a.ahead_time == 0.0 and a.applied_seq == 1
+    _step(b, step - 1)
+    _same(a, b)
+
+
 def test_a_prepared_frame_is_stale_when_its_counter_or_session_moved(pair):
     a, b = pair
     step = 0
