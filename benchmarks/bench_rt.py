@@ -4,7 +4,7 @@ rt-tests) is installed, a cyclictest of the same length in the same run: the hos
 
     .venv/bin/python benchmarks/bench_rt.py [--duration 20] [--case 1] [--config bus.yaml]
                                             [--idle-poll] [--no-ahead] [--no-cyclictest]
-                                            [--no-fixed-work] [--keep DIR]
+                                            [--no-fixed-work] [--pin] [--no-speed-probe] [--keep DIR]
                                             [--pieces | --pieces-only | --cpuidle-only]
 
 Prints the controller's period error p50 / p99 / p99.9 (from its trace.csv, one sample per
@@ -20,6 +20,14 @@ After the pair and cyclictest, a fixed piece of pure-Python work, calibrated (on
 the emulator's median compute, runs once per ms for as long in a SCHED_FIFO process that holds
 /dev/cpu_dma_latency at 0 as the nodes do: its p99 is the host's spread on work of that size,
 the floor for the emulator's compute p99 (``--no-fixed-work`` skips it).
+
+Beside the pair, a host-speed probe (``SpeedProbe``; ``--no-speed-probe`` turns it off) times a
+fixed pure-Python loop on each CPU every 100 ms (the fastest of 3, ~0.3 % of a CPU, preempted by
+the nodes). On this VM that loop takes either its full-speed time or about twice it, for seconds
+at a time, on each vCPU independently and whatever this machine itself runs (the host's other
+tenants): the two modes are printed, and each node's compute p99 over the cycles that ran at
+full speed and over the rest. ``--pin`` puts the controller on CPU 0 and the emulator on CPU 1
+(``fjr-hil --cpus 0,1``), so that each node's cycles are judged by its own CPU's probes.
 
 ``--idle-poll`` runs the pair with ``configs/bus/idle_poll.yaml`` (no CPU halts between
 cycles: fjr_rt.runtime.idle) and the floor twice: cyclictest under the same idle pollers, the
@@ -196,6 +204,104 @@ def fixed_work(duration: float, work_us: float) -> tuple[int, float, float, floa
     return int(loops), float(p50), float(p99), float(p999)
 
 
+#: the host-speed probe's child: argv interval s, loops; every interval, on each CPU in turn,
+#: the fastest of 3 runs of a fixed pure-Python loop; prints "wall cpu µs" lines when stopped
+SPEED_PROBE = r"""
+import os, signal, sys, time
+interval, loops = float(sys.argv[1]), int(sys.argv[2])
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+cpus = sorted(os.sched_getaffinity(0))
+
+def work(n):
+    s = 0
+    for i in range(n):
+        s += i & 7
+    return s
+
+def timed():
+    t0 = time.perf_counter(); work(loops); return time.perf_counter() - t0
+
+out = []
+try:
+    nxt = time.monotonic()
+    while True:
+        for cpu in cpus:
+            os.sched_setaffinity(0, {cpu})
+            best = min(timed() for _ in range(3))
+            out.append(f"{time.time():.6f} {cpu} {best * 1e6:.2f}")
+        nxt += interval
+        time.sleep(max(0.0, nxt - time.monotonic()))
+finally:
+    print("\n".join(out), flush=True)
+"""
+#: probe period, s; loop count (~40-50 µs of work at this VM's full speed); a probe at
+#: SLOW_FACTOR x the run's fastest counts as a CPU running slow
+PROBE_INTERVAL, PROBE_LOOPS, SLOW_FACTOR = 0.1, 1500, 1.4
+
+
+class SpeedProbe:
+    """The host's CPU speed during the pair, measured beside it (SPEED_PROBE, SCHED_OTHER:
+    the nodes preempt it; ~0.3 % of each CPU). On this VM the same loop runs at one speed or
+    at about half of it, for seconds at a time, on each vCPU independently: the host's other
+    tenants. Cycles are then split into those at full speed and the rest."""
+
+    def __init__(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", SPEED_PROBE, str(PROBE_INTERVAL), str(PROBE_LOOPS)],
+                                     stdout=subprocess.PIPE, text=True)
+
+    def stop(self) -> np.ndarray:
+        """(wall s, CPU, µs) per probe, rows sorted by time."""
+        self.proc.terminate()
+        out, _ = self.proc.communicate(timeout=30)
+        rows = [tuple(map(float, line.split())) for line in out.splitlines() if line.strip()]
+        return np.array(sorted(rows), dtype=float).reshape(-1, 3)
+
+
+def full_speed(probes: np.ndarray, wall: np.ndarray, cpu: int | None = None) -> tuple[np.ndarray, float]:
+    """Which of the cycles at ``wall`` (s) ran while CPU ``cpu`` (None: every CPU) was at full
+    speed (no probe of it within one probe interval was slow), and the full-speed probe time
+    (µs: the 1st percentile of all probes)."""
+    ref = float(np.percentile(probes[:, 2], 1))
+    mine = probes if cpu is None else probes[probes[:, 1] == cpu]
+    slow_t = mine[mine[:, 2] > SLOW_FACTOR * ref, 0]
+    if slow_t.size == 0:
+        return np.ones(wall.shape, bool), ref
+    i = np.searchsorted(slow_t, wall)
+    before = np.abs(wall - slow_t[np.clip(i - 1, 0, slow_t.size - 1)])
+    after = np.abs(slow_t[np.clip(i, 0, slow_t.size - 1)] - wall)
+    return np.minimum(before, after) > PROBE_INTERVAL, ref
+
+
+def report_speed(probes: np.ndarray, ctl: tuple[list[str], np.ndarray],
+                 emu: tuple[list[str], np.ndarray], cpus: tuple[int, int] | None) -> None:
+    """Print the probe's view of the pair and each node's p99s at full speed and otherwise
+    (``cpus``: the controller's and the emulator's CPU when pinned; else every CPU counts)."""
+    if probes.shape[0] < 10:
+        print("host speed probe: too few samples")
+        return
+    c_cpu, e_cpu = cpus if cpus else (None, None)
+    ok_c, ref = full_speed(probes, ctl[1][:, ctl[0].index("wall")], c_cpu)
+    slow = probes[:, 2] > SLOW_FACTOR * ref
+    per_cpu = ", ".join(f"CPU {int(c)} {100 * slow[probes[:, 1] == c].mean():.0f} %"
+                        for c in np.unique(probes[:, 1]))
+    print(f"host speed probe ({PROBE_LOOPS} loops per CPU every {PROBE_INTERVAL * 1e3:g} ms, fastest of 3): "
+          f"full speed {ref:.1f} us; probes at >= {SLOW_FACTOR:g}x that: {per_cpu}; "
+          f"controller cycles at full speed ({'its CPU' if cpus else 'every CPU'}): {100 * ok_c.mean():.0f} %")
+    cols, e = emu
+    ew = e[:, cols.index("wall")]
+    ec = e[:, cols.index("compute_us")]
+    have = np.isfinite(ec)
+    ok_e, _ = full_speed(probes, ew[have], e_cpu)
+    c_comp, c_late = ctl[1][:, ctl[0].index("compute_us")], ctl[1][:, ctl[0].index("late_us")]
+    for label, mc, me in (("full speed", ok_c, ok_e), ("the rest", ~ok_c, ~ok_e)):
+        if mc.sum() < 100 or me.sum() < 100:
+            print(f"  {label:<10}: fewer than 100 cycles")
+            continue
+        print(f"  {label:<10}: controller compute p99 {np.percentile(c_comp[mc], 99):6.1f}  period error p99 "
+              f"{np.percentile(c_late[mc], 99):6.1f} us ({mc.sum()} cycles); emulator compute p99 "
+              f"{np.percentile(ec[have][me], 99):6.1f} us ({me.sum()} cycles)")
+
+
 def read_trace(path: Path) -> tuple[list[str], np.ndarray]:
     with open(path) as f:
         cols = f.readline().strip().split(",")
@@ -299,6 +405,10 @@ def main(argv=None) -> int:
                     help="each node computes its cycle at the deadline (bus.prepare_ahead: false)")
     ap.add_argument("--no-cyclictest", action="store_true")
     ap.add_argument("--no-fixed-work", action="store_true", help="no fixed-work floor after the pair")
+    ap.add_argument("--pin", action="store_true",
+                    help="pin the controller to CPU 0 and the emulator to CPU 1 (fjr-hil --cpus 0,1)")
+    ap.add_argument("--no-speed-probe", action="store_true",
+                    help="no host-speed probe beside the pair (SpeedProbe)")
     ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
     ap.add_argument("--pieces", action="store_true",
                     help="also time the cycle's pieces alone: back to back, once per ms, once per ms with idle pollers")
@@ -324,17 +434,24 @@ def main(argv=None) -> int:
             cmd += ["--config", args.config]
         if args.idle_poll:
             cmd += ["--config", str(IDLE_POLL_CONFIG)]
+        if args.pin:
+            cmd += ["--cpus", "0,1"]
         if args.no_ahead:
             overlay = Path(tmp) / "no_ahead.yaml"
             overlay.write_text("bus:\n  prepare_ahead: false\n")
             cmd += ["--config", str(overlay)]
         idle0 = idle_entries()
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 10 + 300)
+        probe = None if args.no_speed_probe else SpeedProbe()
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 10 + 300)
+        finally:
+            probes = probe.stop() if probe is not None else None
         idle1 = idle_entries()
         if proc.returncode != 0:
             print(f"fjr-hil failed ({proc.returncode}): {proc.stderr.strip()[-400:]}")
             return 1
         cols, c = read_trace(out / "controller" / "trace.csv")
+        emu_trace = read_trace(out / "emulator" / "trace.csv")
         late = c[:, cols.index("late_us")]
         comp = c[:, cols.index("compute_us")]
         esum = json.loads((out / "emulator" / "summary.json").read_text())
@@ -371,6 +488,8 @@ def main(argv=None) -> int:
             print(f"  {role:<10} of compute: in bus.send p50 {snd['median_us']:7.1f}  p99 {snd['p99_us']:7.1f} us; "
                   f"own work p50 {own['median_us']:7.1f}  p99 {own['p99_us']:7.1f} us, "
                   f"{summ['frames_sent_total'] / t['cycles']:.2f} frames sent per cycle")
+    if probes is not None:
+        report_speed(probes, (cols, c), emu_trace, (0, 1) if args.pin else None)
     if not args.no_cyclictest:
         floors = [("", False)] if not args.idle_poll else [(" (idle pollers)", True), (" (no pollers)", False)]
         for i, (label, poll) in enumerate(floors):

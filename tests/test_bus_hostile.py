@@ -8,6 +8,7 @@ tests/vcan/. No assert on timing.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -229,13 +230,17 @@ def _pids_alive(pids) -> list[int]:
     return alive
 
 
-@pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 129)])
-def test_fjr_hil_forwards_stop_signals_and_leaves_no_orphan(sig, code, tmp_path):
+@pytest.mark.parametrize("sig,code,pin", [(signal.SIGTERM, 143, False), (signal.SIGINT, 130, True),
+                                          (signal.SIGHUP, 129, False)])
+def test_fjr_hil_forwards_stop_signals_and_leaves_no_orphan(sig, code, pin, tmp_path):
     cfg = bus_overlay(tmp_path / "bus.yaml", watchdog_periods=1000, startup_timeout=scaled(60.0))
     out = tmp_path / "hil"
+    allowed = sorted(os.sched_getaffinity(0))
+    cpus = {"controller": allowed[-1], "emulator": allowed[0]}  # --cpus C,E (one CPU: both on it)
+    pin_args = ["--cpus", f"{cpus['controller']},{cpus['emulator']}"] if pin else []
     # fjr-hil picks its own bus (vcan0, else a private udp_multicast group)
     p = subprocess.Popen([sys.executable, "-m", "fjr_rt.cli.hil", "--case", "1", "--mode", "realtime",
-                          "--duration", "60", "--config", str(cfg), "--out", str(out)],
+                          "--duration", "60", "--config", str(cfg), "--out", str(out), *pin_args],
                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)  # only fjr-hil gets the signal (not a terminal's group)
     try:
@@ -264,6 +269,9 @@ def test_fjr_hil_forwards_stop_signals_and_leaves_no_orphan(sig, code, tmp_path)
             assert s["stop_signal"] == sig.name and s["state"] == "stopped", s
         e = json.loads((out / "emulator" / "summary.json").read_text())
         assert e["drive_at_stop"]["u"] == [0.0, 0.0] and e["drive_at_stop"]["enabled"] is False
+        for role in ("controller", "emulator"):  # --cpus reached each node (its --cpu)
+            rt = [ev for ev in read_events(out / role / "events.jsonl") if ev["event"] == "realtime"]
+            assert rt and rt[0]["affinity"] == (f"CPU {cpus[role]}" if pin else "none requested"), rt
         assert "record" in stdout
     finally:
         if p.poll() is None:

@@ -11,6 +11,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from fjr_rt.protocol import FB_DRIVE
 from hil_helpers import REPO, bus_overlay, check_record_after_kill, decode, hil_bus, procs, scaled  # noqa: F401
@@ -52,6 +53,13 @@ def test_realtime_clean_stop_every_cycle_accounted(procs, hil_bus, tmp_path):
     last = e[-1]
     assert last[ecols.index("u1")] == last[ecols.index("u2")] == 0.0 and last[ecols.index("enabled")] == 0
     assert es["drive_at_stop"] == {"u": [0.0, 0.0], "enabled": False, "latched": es["latched"]}
+    # each real-time cycle's row carries its timing, the same samples as the summary's; the
+    # rows of caught-up periods and the stop row had no deadline of their own (NaN)
+    comp, late = e[:, ecols.index("compute_us")], e[:, ecols.index("late_us")]
+    assert np.isfinite(comp).sum() == np.isfinite(late).sum() == es["timing"]["cycles"] > 0
+    assert np.isnan(comp[-1]) and (comp[np.isfinite(comp)] > 0).all()
+    assert np.nanmax(comp) == pytest.approx(es["timing"]["compute"]["max_us"], rel=1e-9)
+    assert np.nanmedian(comp) == pytest.approx(es["timing"]["compute"]["median_us"], rel=1e-9)
     for p, summ in ((ctl, s), (emu, es)):
         frames = p.frames()  # python-can CanutilsLogReader
         assert len(frames) == summ["frames_logged"] > 0

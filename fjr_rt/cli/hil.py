@@ -31,9 +31,30 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gains", help="gains file for the controller")
     ap.add_argument("--no-auth", action="store_true",
                     help="no frame authentication (default: an ephemeral key per run, CAN FD frames)")
+    ap.add_argument("--cpus", type=_cpu_pair, metavar="C,E",
+                    help="real-time: pin the controller to CPU C and the emulator to CPU E (each "
+                         "node's --cpu; default: no pinning)")
     ap.add_argument("--no-check", action="store_true",
                     help="lock-step: skip the comparison with the offline simulation")
     return ap
+
+
+def _cpu_pair(text: str) -> tuple[int, int]:
+    """``C,E``: two CPU numbers this process may run on."""
+    import os
+
+    allowed = sorted(os.sched_getaffinity(0))
+    parts = text.split(",")
+    try:
+        cpus = tuple(int(p) for p in parts)
+    except ValueError:
+        cpus = ()
+    if len(parts) != 2 or len(cpus) != 2:
+        raise argparse.ArgumentTypeError(f"expected two CPU numbers C,E, got {text!r}")
+    for c in cpus:
+        if c not in allowed:
+            raise argparse.ArgumentTypeError(f"CPU {c} is not one this process may run on ({allowed})")
+    return cpus[0], cpus[1]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,7 +83,9 @@ def _run(args, cfg, extra, out) -> int:
     from ..runtime.timing import format_timing
 
     res = run_hil(args.case, args.mode, out, args.duration, extra_args=extra + ["--quiet"],
-                  controller_args=(["--gains", args.gains] if args.gains else []),
+                  controller_args=([*(["--gains", args.gains] if args.gains else []),
+                                    *(["--cpu", str(args.cpus[0])] if args.cpus else [])]),
+                  emulator_args=(["--cpu", str(args.cpus[1])] if args.cpus else []),
                   auth=not args.no_auth)
     ctl, emu = res.controller, res.emulator
     print(f"fjr-hil case {args.case}, {args.mode}, bus {' '.join(res.bus_args)}, "

@@ -44,7 +44,11 @@ from .options import RuntimeOptions, bus_guard_options
 from .recorder import RunRecorder
 from .timing import Deadlines, now
 
-TRACE_COLUMNS = ("step", "t", "wall") + STATE_NAMES + ("u1", "u2", "enabled", "latched", "cmd_seq")
+#: late_us, compute_us: the real-time cycle that ended the row's period (its wake-up after the
+#: deadline, its timed work; µs), as in the controller's trace; NaN where no deadline was kept
+#: (lock-step, the periods a late cycle integrated to catch up, the final row)
+TRACE_COLUMNS = (("step", "t", "wall") + STATE_NAMES
+                 + ("u1", "u2", "enabled", "latched", "cmd_seq", "late_us", "compute_us"))
 
 
 class EmulatorNode(BusNode):
@@ -294,11 +298,13 @@ class EmulatorNode(BusNode):
         a step changes): the step number, the voltage, the command sequence, the drive state."""
         return self.steps_done, u1, u2, seq, self.enabled, self.latched
 
-    def record(self, step: int, t: float) -> None:
+    def record(self, step: int, t: float, late: float = math.nan, compute: float = math.nan) -> None:
+        """One trace row: the state at the end of control period ``step``; ``late`` and
+        ``compute`` (s) of the real-time cycle that ended it, when one did."""
         x = self.x
         # raw values only: the recorder's writer thread formats them, off the cycle
         self.rec.row((step, t, time.time(), *x.tolist(), self.u_applied[0], self.u_applied[1],
-                      int(self.enabled), int(self.latched), self.applied_seq))
+                      int(self.enabled), int(self.latched), self.applied_seq, late * 1e6, compute * 1e6))
 
     # -- lock-step -----------------------------------------------------------------
     def lockstep_step(self, cycle: int) -> None:
@@ -385,12 +391,12 @@ class EmulatorNode(BusNode):
             t0 = self.cycle_begin()
             step, ok = self._realtime_step(step, h, substeps, per_period, t_wake, watchdog, publish=True,
                                            record=False)
-            self.cycle_end(late, t0)
+            compute = self.cycle_end(late, t0)
             # after the step's work, as the controller does: its trace row (the state it left),
             # and the 10 Hz heartbeat, no part of the plant's step (timed inside it, every 100th
             # cycle sent a fourth frame: the p99)
             if step % per_period == 0:
-                self.record(step // per_period, self.t_sim)
+                self.record(step // per_period, self.t_sim, late, compute)
                 self.check_session(t_wake)
             self.heartbeat(t_wake)
             self.rec.maybe_flush()
