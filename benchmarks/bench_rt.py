@@ -5,7 +5,7 @@ rt-tests) is installed, a cyclictest of the same length in the same run: the hos
     .venv/bin/python benchmarks/bench_rt.py [--duration 20] [--case 1] [--config bus.yaml]
                                             [--idle-poll] [--no-ahead] [--no-cyclictest]
                                             [--no-fixed-work] [--pin] [--no-speed-probe] [--keep DIR]
-                                            [--pieces | --pieces-only | --cpuidle-only]
+                                            [--pieces | --pieces-only | --cpuidle-only | --speed-only]
 
 Prints the controller's period error p50 / p99 / p99.9 (from its trace.csv, one sample per
 cycle) beside cyclictest's (from its latency histogram, 1 kHz like the controller), their
@@ -26,7 +26,8 @@ fixed pure-Python loop on each CPU every 100 ms (the fastest of 3, ~0.3 % of a C
 the nodes). On this VM that loop takes either its full-speed time or about twice it, for seconds
 at a time, on each vCPU independently and whatever this machine itself runs (the host's other
 tenants): the two modes are printed, and each node's compute p99 over the cycles that ran at
-full speed and over the rest. ``--pin`` puts the controller on CPU 0 and the emulator on CPU 1
+full speed and over the rest (``--speed-only``: the probe alone, with this machine idle and
+with the other CPUs busy). ``--pin`` puts the controller on CPU 0 and the emulator on CPU 1
 (``fjr-hil --cpus 0,1``), so that each node's cycles are judged by its own CPU's probes.
 
 ``--idle-poll`` runs the pair with ``configs/bus/idle_poll.yaml`` (no CPU halts between
@@ -245,9 +246,11 @@ class SpeedProbe:
     at about half of it, for seconds at a time, on each vCPU independently: the host's other
     tenants. Cycles are then split into those at full speed and the rest."""
 
-    def __init__(self) -> None:
+    def __init__(self, cpus: list[int] | None = None) -> None:
+        """Probe every CPU this process may run on, or only ``cpus``."""
         self.proc = subprocess.Popen([sys.executable, "-c", SPEED_PROBE, str(PROBE_INTERVAL), str(PROBE_LOOPS)],
-                                     stdout=subprocess.PIPE, text=True)
+                                     stdout=subprocess.PIPE, text=True,
+                                     preexec_fn=(lambda: os.sched_setaffinity(0, cpus)) if cpus else None)
 
     def stop(self) -> np.ndarray:
         """(wall s, CPU, µs) per probe, rows sorted by time."""
@@ -300,6 +303,43 @@ def report_speed(probes: np.ndarray, ctl: tuple[list[str], np.ndarray],
         print(f"  {label:<10}: controller compute p99 {np.percentile(c_comp[mc], 99):6.1f}  period error p99 "
               f"{np.percentile(c_late[mc], 99):6.1f} us ({mc.sum()} cycles); emulator compute p99 "
               f"{np.percentile(ec[have][me], 99):6.1f} us ({me.sum()} cycles)")
+
+
+def speed_check(seconds: float = 15.0) -> None:
+    """The probe alone (no pair): the distribution of its times over ``seconds`` with this
+    machine idle, then as long with a busy loop on every other CPU than the one probed (is the
+    slow mode this machine's own load, a sibling vCPU sharing a core? not if it is as frequent)."""
+    import time
+
+    cpus = sorted(os.sched_getaffinity(0))
+    probe = SpeedProbe()
+    time.sleep(seconds)
+    idle = probe.stop()
+    busy_rows = []
+    for cpu in cpus:
+        others = [c for c in cpus if c != cpu]
+        hogs = [subprocess.Popen([sys.executable, "-c", f"import os\nos.sched_setaffinity(0, {{{c}}})\nwhile True: pass"])
+                for c in others]
+        probe = SpeedProbe(cpus=[cpu])
+        time.sleep(seconds / len(cpus))
+        busy_rows.append(probe.stop())
+        for h in hogs:
+            h.kill()
+            h.wait()
+    busy = np.concatenate(busy_rows)
+    if idle.shape[0] < 10 or busy.shape[0] < 10:
+        print("speed check: too few probes")
+        return
+    ref = float(np.percentile(np.concatenate([idle[:, 2], busy[:, 2]]), 1))
+    edges = [1.0, 1.2, 1.4, 1.6, 1.8, 2.0, 2.2, 2.5, np.inf]
+    print(f"speed check: {PROBE_LOOPS} loops, fastest of 3, every {PROBE_INTERVAL * 1e3:g} ms per CPU; "
+          f"full speed {ref:.1f} us (1st percentile)")
+    print("  probe time / full speed  " + "  ".join(f"{a:g}-{b:g}" for a, b in zip(edges, edges[1:])))
+    for label, a in (("this machine idle", idle), ("other CPUs busy", busy)):
+        h, _ = np.histogram(a[:, 2] / ref, bins=edges)
+        slow = 100 * float(np.mean(a[:, 2] > SLOW_FACTOR * ref))
+        print(f"  {label:<22}  " + "  ".join(f"{n:>{len(f'{x:g}-{y:g}')}d}" for n, x, y in zip(h, edges, edges[1:]))
+              + f"   at >= {SLOW_FACTOR:g}x: {slow:.0f} % of {a.shape[0]}")
 
 
 def read_trace(path: Path) -> tuple[list[str], np.ndarray]:
@@ -407,6 +447,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-fixed-work", action="store_true", help="no fixed-work floor after the pair")
     ap.add_argument("--pin", action="store_true",
                     help="pin the controller to CPU 0 and the emulator to CPU 1 (fjr-hil --cpus 0,1)")
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the host-speed probe: 15 s idle, 15 s with the other CPUs busy (no pair)")
     ap.add_argument("--no-speed-probe", action="store_true",
                     help="no host-speed probe beside the pair (SpeedProbe)")
     ap.add_argument("--keep", help="run directory to keep (default: a temporary one)")
@@ -421,6 +463,9 @@ def main(argv=None) -> int:
         return 0
     if args.cpuidle_only:
         cpuidle_check()
+        return 0
+    if args.speed_only:
+        speed_check()
         return 0
 
     hil = Path(sys.executable).with_name("fjr-hil")
