@@ -493,7 +493,17 @@ def main(argv=None) -> int:
             probes = probe.stop() if probe is not None else None
         idle1 = idle_entries()
         if proc.returncode != 0:
-            print(f"fjr-hil failed ({proc.returncode}): {proc.stderr.strip()[-400:]}")
+            kept = out
+            if not args.keep:  # the run's record outlives the temporary directory
+                kept = Path(tempfile.mkdtemp(prefix="fjr-bench-rt-failed-")) / "run"
+                if out.exists():
+                    shutil.copytree(out, kept)
+                else:
+                    kept.mkdir(parents=True)
+                (kept / "fjr-hil.stderr").write_text(proc.stderr)
+                (kept / "fjr-hil.stdout").write_text(proc.stdout)
+            print(f"fjr-hil failed ({proc.returncode}): {proc.stderr.strip()[-400:]}\n"
+                  f"  the run's record: {kept}")
             return 1
         cols, c = read_trace(out / "controller" / "trace.csv")
         emu_trace = read_trace(out / "emulator" / "trace.csv")
