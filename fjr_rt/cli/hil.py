@@ -44,12 +44,11 @@ def _cpu_pair(text: str) -> tuple[int, int]:
     import os
 
     allowed = sorted(os.sched_getaffinity(0))
-    parts = text.split(",")
     try:
-        cpus = tuple(int(p) for p in parts)
+        cpus = tuple(int(p) for p in text.split(","))
     except ValueError:
         cpus = ()
-    if len(parts) != 2 or len(cpus) != 2:
+    if len(cpus) != 2:
         raise argparse.ArgumentTypeError(f"expected two CPU numbers C,E, got {text!r}")
     for c in cpus:
         if c not in allowed:

@@ -62,6 +62,15 @@ ALIGN_AFTER = 25
 ALIGN_CYCLES = 20
 
 
+def command_values(seq: int, reenable: bool, u_bus: np.ndarray) -> tuple:
+    """The CMD frame's signals in the DBC's order for command ``seq``: the bus voltages with
+    the drives enabled, or, for a drive re-enable, one disabled command at 0 V."""
+    if reenable:
+        return 0.0, 0.0, 0, 0, seq
+    u1, u2 = u_bus.tolist()
+    return u1, u2, 1, 1, seq
+
+
 class ControllerNode(BusNode):
     role = "controller"
 
@@ -248,20 +257,21 @@ class ControllerNode(BusNode):
         re-enable pending); else it computes the step itself. Same functions, same inputs:
         the same state, command and frame, bit for bit, as the cycle would compute."""
         t0 = time.perf_counter()
-        t = k * self.ts
-        th = self._theta_d_next
-        th[0] = trajectory(t, self.amp[0], self.half_period)
-        th[1] = trajectory(t, self.amp[1], self.half_period)
         self._st_next[:] = self.st
-        controller_step_inplace(self.kind, self._st_next, self.theta, self.theta_m, self.ia, th,
-                                self.cp, self._u_next, self._diag_next)
+        self._law(k, self._st_next, self._theta_d_next, self._u_next, self._diag_next)
         command_on_bus(self._u_next, self.q, self.quant, self._u_bus_next)
         frame = None
         if k < self.steps:
-            u1, u2 = self._u_bus_next.tolist()
-            frame = (self.prepare_values(CMD, 0.0, 0.0, 0, 0, k % SEQ_MOD) if self.reenable_pending
-                     else self.prepare_values(CMD, u1, u2, 1, 1, k % SEQ_MOD))
+            frame = self.prepare_values(CMD, *command_values(k % SEQ_MOD, self.reenable_pending, self._u_bus_next))
         self._prepared = (self._cycle_inputs(k), frame, time.perf_counter() - t0)
+
+    def _law(self, k: int, st: np.ndarray, theta_d: np.ndarray, u: np.ndarray, diag: np.ndarray) -> None:
+        """Cycle k's trajectory point into ``theta_d`` and the control law on the newest
+        feedback: ``st`` advanced in place, the voltage into ``u``, diagnostics into ``diag``."""
+        t = k * self.ts
+        theta_d[0] = trajectory(t, self.amp[0], self.half_period)
+        theta_d[1] = trajectory(t, self.amp[1], self.half_period)
+        controller_step_inplace(self.kind, st, self.theta, self.theta_m, self.ia, theta_d, self.cp, u, diag)
 
     def _cycle_inputs(self, k: int) -> tuple[int, int, bool]:
         """What cycle k's step and command depend on, besides the controller state (which only
@@ -271,7 +281,6 @@ class ControllerNode(BusNode):
     def control(self, k: int, late: float, fb_age: float) -> None:
         """Cycle k: controller step on the newest feedback, command on the bus, trace row."""
         t0 = self.cycle_begin()
-        t = k * self.ts
         prepared, self._prepared = self._prepared, None
         frame = None
         ahead = prepared is not None and prepared[0] == self._cycle_inputs(k)
@@ -282,10 +291,7 @@ class ControllerNode(BusNode):
             self.u[:] = self._u_next
             self.diag[:] = self._diag_next
         else:
-            self.theta_d[0] = trajectory(t, self.amp[0], self.half_period)
-            self.theta_d[1] = trajectory(t, self.amp[1], self.half_period)
-            controller_step_inplace(self.kind, self.st, self.theta, self.theta_m, self.ia, self.theta_d,
-                                    self.cp, self.u, self.diag)
+            self._law(k, self.st, self.theta_d, self.u, self.diag)
         if not (math.isfinite(self.u[0]) and math.isfinite(self.u[1])
                 and math.isfinite(self.diag[0, D_THETA_MD]) and math.isfinite(self.diag[1, D_THETA_MD])):
             # the offline loop's divergence rule: never a NaN (or a silent 0 V) on the bus
@@ -305,7 +311,7 @@ class ControllerNode(BusNode):
         E1, E2 = self.theta_d[0] - self.theta[0], self.theta_d[1] - self.theta[1]
         self.errors[k] = (E1, E2)
         self.commands[k] = self.u_bus
-        self.rec.row((k, t, time.time(), self.theta_d[0], self.theta_d[1], self.theta[0], self.theta[1],
+        self.rec.row((k, k * self.ts, time.time(), self.theta_d[0], self.theta_d[1], self.theta[0], self.theta[1],
                       self.theta_m[0], self.theta_m[1], self.ia[0], self.ia[1], self.u_bus[0], self.u_bus[1],
                       E1, E2, dg[0, D_SMALL_E], dg[1, D_SMALL_E], dg[0, D_SMALL_DE], dg[1, D_SMALL_DE],
                       dg[0, D_THETA_MD], dg[1, D_THETA_MD], n1, n2,
@@ -315,17 +321,11 @@ class ControllerNode(BusNode):
     def _send_command(self, k: int, frame=None) -> None:
         """Cycle k's command (``frame``: as prepared ahead, sent unless stale)."""
         seq = k % SEQ_MOD
-        enable = 0 if self.reenable_pending else 1
-        if self.reenable_pending:
-            self.reenable_pending = False
+        reenable, self.reenable_pending = self.reenable_pending, False
         self._cmd_sent_at[seq] = now()
         if frame is not None and self.send_prepared((frame,)) is not None:
             return
-        if enable:
-            u1, u2 = self.u_bus.tolist()
-            self.send_values(CMD, u1, u2, 1, 1, seq)
-        else:
-            self.send_values(CMD, 0.0, 0.0, 0, 0, seq)
+        self.send_values(CMD, *command_values(seq, reenable, self.u_bus))
 
     def safe_stop_commands(self, repeats: int = 3) -> None:
         """Zero voltage with the drives disabled, sent a few times (lossy bus)."""

@@ -223,13 +223,19 @@ class EmulatorNode(BusNode):
             self.rec.event("peer_emergency", values=list(values))
 
     # -- plant ---------------------------------------------------------------------
-    def _choose_voltage(self) -> None:
-        """The voltage applied over the next step: the command if enabled, else 0."""
+    def _voltage_choice(self) -> tuple[float, float, int]:
+        """(u1, u2 V, command sequence) for the next step: the command if enabled, else 0 V
+        (the applied sequence then unchanged)."""
         if self.latched or not self.enabled:
-            self.u_applied[:] = 0.0
-        else:
-            self.u_applied[:] = self.cmd_u
-            self.applied_seq = self.cmd_seq
+            return 0.0, 0.0, self.applied_seq
+        u1, u2 = self.cmd_u.tolist()
+        return u1, u2, self.cmd_seq
+
+    def _choose_voltage(self) -> tuple[float, float]:
+        """Apply the voltage of the next step (:meth:`_voltage_choice`); returns it."""
+        u1, u2, self.applied_seq = self._voltage_choice()
+        self.u_applied[0], self.u_applied[1] = u1, u2
+        return u1, u2
 
     def integrate(self, t0: float, h: float, substeps: int) -> bool:
         rk4_period(self.x, self.u_applied, t0, h, substeps, self.p)
@@ -277,10 +283,7 @@ class EmulatorNode(BusNode):
         inputs: the same state and frames, bit for bit, as the cycle would compute."""
         t0 = time.perf_counter()
         h, substeps, per_period = self._rt  # type: ignore[misc]  # set while operational
-        if self.latched or not self.enabled:  # as _choose_voltage will choose
-            u1, u2, seq = 0.0, 0.0, self.applied_seq
-        else:
-            (u1, u2), seq = self.cmd_u.tolist(), self.cmd_seq
+        u1, u2, seq = self._voltage_choice()  # as the deadline's _choose_voltage will choose
         x, u = self._x_next, self._u_next
         x[:] = self.x
         u[0], u[1] = u1, u2
@@ -422,10 +425,9 @@ class EmulatorNode(BusNode):
         the plant is inside its envelope). Returns (steps done, inside envelope)."""
         if not self.latched and t_wall - self.cmd_time >= watchdog:
             self.latch("command_timeout", step)
-        self._choose_voltage()
+        u1, u2 = self._choose_voltage()
         prepared, self._prepared = self._prepared, None
         frames = None
-        u1, u2 = self.u_applied.tolist()
         if prepared is not None and prepared[0] == self._step_inputs(u1, u2, self.applied_seq):
             _key, ok, frames, self.ahead_time = prepared  # computed when the command arrived
             self.x[:] = self._x_next
